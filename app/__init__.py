@@ -1,0 +1,1 @@
+"""SISPO Studio desktop application (PySide6). Qt is imported only inside the GUI modules."""

@@ -1,0 +1,91 @@
+"""Main window of SISPO Studio.
+
+This version shows the loaded project's key values, its validation state and
+the pipeline stages; the full editor (3D view, timeline, quick-look, jobs and
+result tabs) is the subject of the GUI work that follows.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from PySide6.QtCore import Qt
+from PySide6.QtWidgets import (QApplication, QFileDialog, QLabel, QMainWindow, QMessageBox, QTableWidget,
+                               QTableWidgetItem, QVBoxLayout, QWidget)
+
+from pipeline.project import ProjectError, load_project
+
+
+class MainWindow(QMainWindow):
+    """Project overview window."""
+
+    def __init__(self, project_path: str | None = None):
+        super().__init__()
+        self.setWindowTitle("SISPO Studio")
+        self.resize(900, 600)
+        self.project = None
+        self.banner = QLabel()
+        self.banner.setWordWrap(True)
+        self.banner.setTextInteractionFlags(Qt.TextSelectableByMouse)
+        self.table = QTableWidget(0, 2)
+        self.table.setHorizontalHeaderLabels(["field", "value (as written)"])
+        self.table.horizontalHeader().setStretchLastSection(True)
+        self.table.verticalHeader().setVisible(False)
+        note = QLabel("This build shows the project; run it headless with <code>sispo --batch PROJECT.sispo</code>. "
+                      "The interactive editor, 3D view and result tabs are not in this version yet.")
+        note.setWordWrap(True)
+        central = QWidget()
+        layout = QVBoxLayout(central)
+        layout.addWidget(self.banner)
+        layout.addWidget(self.table, 1)
+        layout.addWidget(note)
+        self.setCentralWidget(central)
+        menu = self.menuBar().addMenu("&File")
+        menu.addAction("&Open...", self.open_dialog)
+        menu.addAction("&Quit", self.close)
+        if project_path:
+            self.open_project(project_path)
+        else:
+            self.banner.setText("<b>No project open.</b> Use File → Open, or start with "
+                                "<code>sispo resources/examples/didymos_flyby.sispo</code>.")
+
+    def open_dialog(self) -> None:
+        """Ask for a project file and open it."""
+        path, _ = QFileDialog.getOpenFileName(self, "Open project", "", "SISPO projects (*.sispo)")
+        if path:
+            self.open_project(path)
+
+    def open_project(self, path: str) -> bool:
+        """Load and show a project; invalid files are reported with the batch mode's one-line message."""
+        try:
+            project = load_project(path)
+        except ProjectError as exc:
+            self.banner.setText(f"<b>Invalid project</b> {Path(path).name}: {exc}")
+            QMessageBox.warning(self, "Invalid project", str(exc)) if self.isVisible() else None
+            return False
+        self.project = project
+        m = project.model
+        self.setWindowTitle(f"SISPO Studio — {m.project.name}")
+        self.banner.setText(
+            f"<b>{m.project.name}</b> ({Path(path).name}, schema {m.schema_version}): "
+            f"closest approach {m.encounter.distance / 1e3:.6g} km at {m.encounter.speed / 1e3:.6g} km/s, "
+            f"{m.sampling.frames} frames over {m.sampling.duration:g} s, "
+            f"{m.instrument.width}×{m.instrument.height} px")
+        rows = [(f"{s}.{k}", str(v)) for s, vals in project.raw.items() if isinstance(vals, dict)
+                for k, v in vals.items()]
+        self.table.setRowCount(len(rows))
+        for i, (field, value) in enumerate(rows):
+            self.table.setItem(i, 0, QTableWidgetItem(field))
+            self.table.setItem(i, 1, QTableWidgetItem(value))
+        self.table.resizeColumnToContents(0)
+        return True
+
+
+def run_gui(project_path: str | None = None) -> int:
+    """Start the Qt event loop with the main window."""
+    app = QApplication.instance() or QApplication(sys.argv[:1])
+    app.setApplicationName("SISPO Studio")
+    window = MainWindow(project_path)
+    window.show()
+    return app.exec()

@@ -1,0 +1,243 @@
+"""Headless batch runs: project -> stage graph -> results folder.
+
+Results folder layout (one run)::
+
+    <output>/
+      .sispo-results        marker: this folder is managed by SISPO Studio
+      manifest.json         what ran, cache hits, times, versions, seeds, host
+      summary.json          the numbers of every stage
+      report.html           self-contained report (figures embedded)
+      stages/<stage>/...    the stage's files (hard links into the cache)
+
+A study writes one such folder per run under ``<output>/runs/<run_id>/`` and
+a study-level ``summary.json`` and ``report.html`` that link them.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import shutil
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .cache import Cache, Entry
+from .fsutil import atomic_write_text
+from .graph import Graph, StageFailed, StageRecord, run_graph
+from .jobs import CancelToken, Cancelled, Progress
+from .manifest import build_manifest
+from .project import ProjectError, load_project
+from .project.study import StudyRun, expand_study
+from . import report as rep
+
+log = logging.getLogger("sispo.batch")
+MARKER = ".sispo-results"
+
+
+@dataclass
+class RunOutcome:
+    """Result of one run of a batch."""
+
+    run: StudyRun
+    folder: Path
+    records: list[StageRecord]
+    status: str
+    error: str = ""
+
+
+@dataclass
+class BatchOutcome:
+    """Result of a whole batch (one or many runs)."""
+
+    folder: Path
+    runs: list[RunOutcome] = field(default_factory=list)
+
+    @property
+    def status(self) -> str:
+        """'ok', 'failed' or 'cancelled' (the worst over runs)."""
+        states = {r.status for r in self.runs}
+        if "cancelled" in states:
+            return "cancelled"
+        return "failed" if "failed" in states else "ok"
+
+
+def prepare_results_dir(folder: Path) -> None:
+    """Create ``folder`` or check it is ours; never write into a user's folder."""
+    if folder.exists():
+        if not folder.is_dir():
+            raise ProjectError(f"output folder {folder} is a file")
+        if any(folder.iterdir()) and not (folder / MARKER).exists():
+            raise ProjectError(
+                f"output folder {folder} exists and was not made by SISPO Studio; "
+                "choose another output.dir or empty it"
+            )
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / MARKER).write_text("This folder is managed by SISPO Studio; its content is rewritten by batch runs.\n")
+
+
+def _link_tree(src: Path, dst: Path) -> None:
+    for path in src.rglob("*"):
+        if path.is_dir() or path.name == "entry.json":
+            continue
+        target = dst / path.relative_to(src)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            os.link(path, target)
+        except OSError:
+            shutil.copy2(path, target)
+
+
+def materialize(entry: Entry, cache: Cache, folder: Path) -> None:
+    """Expose a stage entry (and its items) under ``folder`` as hard links (copies across filesystems)."""
+    if folder.exists():
+        shutil.rmtree(folder)
+    folder.mkdir(parents=True)
+    _link_tree(entry.path, folder)
+    for item, key in entry.meta.get("items", {}).items():
+        item_entry = cache.get(key)
+        if item_entry is not None:
+            _link_tree(item_entry.path, folder / "items" / item)
+
+
+def _run_report(run: StudyRun, graph: Graph, records: list[StageRecord], manifest: dict, cache: Cache,
+                progress: Progress, token: CancelToken) -> str:
+    from .graph import StageContext
+
+    model = run.project.model
+    sections = [("Project", _project_table(run))]
+    rows = []
+    for r in records:
+        state = "cache hit" if r.cache_hit else r.status
+        cls = "hit" if r.cache_hit else ("failed" if r.status == "failed" else "miss")
+        items = f"{r.items_cached}/{r.items_total} cached" if r.items_total else ""
+        rows.append([r.name, rep.Raw(f"<span class='{cls}'>{rep.escape(state)}</span>"), f"{r.seconds:.3f}",
+                     items, rep.Raw(f"<code>{r.key[:12]}</code>"), r.error])
+    timing = rep.img_tag(rep.timing_figure([r.to_json() for r in records]), "stage times") if records else ""
+    sections.append(("Stages", rep.table(["stage", "result", "time [s]", "items", "cache key", "error"], rows, (2,)) + timing))
+    for r in records:
+        if r.entry is None:
+            continue
+        ctx = StageContext(run.project, cache, r.key, {}, progress, token)
+        try:
+            sections.extend(graph.stages[r.name].report(ctx, r.entry))
+        except Exception as exc:  # a broken figure must not lose the run
+            log.warning("report section of %s failed: %s", r.name, exc)
+            sections.append((graph.stages[r.name].title, f"<p class='failed'>report section failed: {rep.escape(exc)}</p>"))
+    missing = [s for s in _planned() if s not in graph.stages]
+    if missing:
+        sections.append(("Not yet available", "<p>These pipeline stages are not implemented in this version "
+                         f"and did not run: {rep.escape(', '.join(missing))}.</p>"))
+    host = manifest["host"]
+    sections.append(("Run", rep.table(["field", "value"], [
+        ["run", run.run_id], ["status", manifest["status"]], ["project hash", manifest["project"]["hash"][:16]],
+        ["started (UTC)", manifest["started_utc"]], ["wall time [s]", manifest["wall_s"]],
+        ["host", f"{host['hostname']} ({host['cpus']} CPUs, {host['platform']})"],
+        ["seeds", ", ".join(f"{k}={v}" for k, v in manifest["seeds"].items())],
+    ])))
+    return rep.page(model.project.name, sections, subtitle=f"SISPO Studio batch report, run {run.run_id}: {run.label}")
+
+
+def _planned() -> tuple[str, ...]:
+    from .stages import PLANNED
+
+    return PLANNED
+
+
+def _project_table(run: StudyRun) -> str:
+    rows = []
+    for section, values in run.project.raw.items():
+        if isinstance(values, dict) and section != "study":
+            for key, value in values.items():
+                rows.append([f"{section}.{key}", value])
+    return rep.table(["field", "value (as written)"], rows)
+
+
+def _run_one(run: StudyRun, folder: Path, graph: Graph, cache: Cache, *, stages, force, jobs, progress, token,
+             argv) -> RunOutcome:
+    started = time.time()
+    records: list[StageRecord] = []
+    status, error = "ok", ""
+    try:
+        run_graph(run.project, graph, cache, stages=stages, force=force, jobs=jobs, progress=progress,
+                  token=token, records=records)
+    except Cancelled as exc:
+        status, error = "cancelled", str(exc)
+    except StageFailed as exc:
+        status, error = "failed", str(exc)
+        if exc.detail:
+            log.debug(exc.detail)
+    prepare_results_dir(folder)
+    for r in records:
+        if r.entry is not None:
+            materialize(r.entry, cache, folder / "stages" / r.name)
+    manifest = build_manifest(run.project, run.run_id, run.label, records, started, status, str(cache.root), argv)
+    atomic_write_text(folder / "manifest.json", json.dumps(manifest, indent=1))
+    summary = {"run_id": run.run_id, "label": run.label, "status": status, "error": error,
+               "overrides": run.overrides,
+               "stages": {r.name: graph.stages[r.name].summary(r.entry) for r in records if r.entry is not None}}
+    atomic_write_text(folder / "summary.json", json.dumps(summary, indent=1))
+    if run.project.model.output.report:
+        atomic_write_text(folder / "report.html", _run_report(run, graph, records, manifest, cache, progress, token))
+    return RunOutcome(run, folder, records, status, error)
+
+
+def _study_report(project, outcomes: list[RunOutcome], folder: Path) -> str:
+    rows = []
+    for o in outcomes:
+        link = rep.Raw(f"<a href='runs/{rep.escape(o.run.run_id)}/report.html'>{rep.escape(o.run.run_id)}</a>")
+        hits = sum(r.cache_hit for r in o.records)
+        rows.append([link, o.run.label, o.status, f"{hits}/{len(o.records)}",
+                     f"{sum(r.seconds for r in o.records):.2f}", o.error])
+    body = rep.table(["run", "parameters", "status", "stages from cache", "time [s]", "error"], rows, (4,))
+    return rep.page(project.model.project.name, [("Study runs", body)],
+                    subtitle=f"{len(outcomes)} runs ({project.model.study.mode} of {len(project.model.study.axes)} axes)")
+
+
+def run_batch(path: str | os.PathLike, *, stages: list[str] | None = None, force: bool = False, jobs: int = 1,
+              cache_dir: str | os.PathLike | None = None, out_dir: str | os.PathLike | None = None,
+              progress: Progress | None = None, token: CancelToken | None = None, graph: Graph | None = None,
+              argv: list[str] | None = None) -> BatchOutcome:
+    """Run a project file (or study) headless and write its results folder.
+
+    Raises
+    ------
+    ProjectError
+        Invalid project or stage list (before anything is written).
+    """
+    project = load_project(path)
+    if graph is None:
+        from .stages import default_graph
+
+        graph = default_graph()
+    if stages:
+        from .stages import PLANNED
+
+        for name in stages:
+            if name not in graph.stages:
+                what = "is not implemented in this version" if name in PLANNED else "is not a stage"
+                raise ProjectError(f"--stages: '{name}' {what} (available: {', '.join(graph.stages)})")
+    runs = expand_study(project)
+    root = Path(out_dir).resolve() if out_dir is not None else project.output_dir
+    prepare_results_dir(root)
+    cache = Cache(cache_dir)
+    progress = progress or Progress()
+    token = token or CancelToken()
+    outcome = BatchOutcome(root)
+    for run in runs:
+        if token.cancelled:
+            break
+        folder = root if len(runs) == 1 else root / "runs" / run.run_id
+        outcome.runs.append(_run_one(run, folder, graph, cache, stages=stages, force=force, jobs=jobs,
+                                     progress=progress, token=token, argv=argv))
+    keys = [r.key for o in outcome.runs for r in o.records if r.entry is not None]
+    cache.put_ref(f"{project.model.project.name}-{project.path.stem if project.path else 'unsaved'}", keys,
+                  {"project": project.path.name if project.path else None})
+    if len(runs) > 1:
+        atomic_write_text(root / "summary.json", json.dumps({
+            "study": project.model.project.name, "mode": project.model.study.mode,
+            "runs": [{"run_id": o.run.run_id, "label": o.run.label, "status": o.status,
+                      "folder": str(o.folder.relative_to(root))} for o in outcome.runs]}, indent=1))
+        atomic_write_text(root / "report.html", _study_report(project, outcome.runs, root))
+    return outcome

@@ -1,0 +1,217 @@
+"""Command line of SISPO Studio (``sispo``) and of ``python -m pipeline``.
+
+Exit codes: 0 ok, 2 invalid project or arguments, 3 a stage failed,
+130 cancelled (Ctrl-C or SIGTERM).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import sys
+from pathlib import Path
+
+from . import __version__
+
+EXIT_OK, EXIT_INVALID, EXIT_STAGE_FAILED, EXIT_CANCELLED = 0, 2, 3, 130
+
+DESCRIPTION = """\
+SISPO Studio: mission analysis for spacecraft fly-bys of small bodies.
+
+  sispo                              open the GUI
+  sispo PROJECT.sispo                open the GUI on a project
+  sispo --batch PROJECT.sispo        run the project headless (same as python -m pipeline)
+  sispo validate PROJECT.sispo       check a project file and print its SI values
+  sispo import-sispo definition.json -o PROJECT.sispo
+                                     convert a SISPO 0.1.0 definition.json
+  sispo cache gc [--cache DIR]       delete cache entries no project run uses
+  sispo cache info [--cache DIR]     show cache location and size
+"""
+
+EPILOG = """\
+exit codes: 0 ok, 2 invalid project or arguments, 3 a stage failed, 130 cancelled.
+cache: --cache, else $SISPO_CACHE, else ~/.cache/sispo-studio. Results go to the
+project's output.dir (relative to the project file) unless --out is given.
+"""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, exit 2, like invalid projects
+        self.print_usage(sys.stderr)
+        print(f"sispo: error: {message}", file=sys.stderr)
+        sys.exit(EXIT_INVALID)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The main parser (GUI and batch options)."""
+    parser = _Parser(prog="sispo", description=DESCRIPTION, epilog=EPILOG,
+                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("project", nargs="?", help="project file (*.sispo)")
+    parser.add_argument("--batch", action="store_true", help="run headless instead of opening the GUI")
+    parser.add_argument("--stages", metavar="LIST",
+                        help="comma-separated stages to run (their upstream stages run or come from the cache)")
+    parser.add_argument("--force", action="store_true", help="recompute the selected stages even when cached")
+    parser.add_argument("--jobs", type=int, default=1, metavar="N", help="parallel items per stage (default 1)")
+    parser.add_argument("--cache", metavar="DIR", help="cache folder")
+    parser.add_argument("--out", metavar="DIR", help="results folder (overrides output.dir)")
+    parser.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
+    parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output (-vv for debug)")
+    parser.add_argument("--version", action="version", version=f"sispo-studio {__version__}")
+    return parser
+
+
+def _sub_parser(command: str) -> argparse.ArgumentParser:
+    parser = _Parser(prog=f"sispo {command}")
+    if command == "validate":
+        parser.add_argument("project")
+    elif command == "import-sispo":
+        parser.add_argument("definition", help="SISPO 0.1.0 definition.json")
+        parser.add_argument("-o", "--output", required=True, help="project file to write")
+        parser.add_argument("--overwrite", action="store_true", help="replace an existing output file")
+    elif command == "cache":
+        parser.add_argument("action", choices=["gc", "info"])
+        parser.add_argument("--cache", metavar="DIR")
+        parser.add_argument("--dry-run", action="store_true")
+    return parser
+
+
+SUBCOMMANDS = ("validate", "import-sispo", "cache")
+
+
+def _setup_logging(verbose: int) -> None:
+    level = logging.WARNING - 10 * min(verbose, 2)
+    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr)
+
+
+def _install_signal_handlers(token) -> None:
+    def _handler(signum, frame):
+        if token.cancelled:
+            raise KeyboardInterrupt
+        token.cancel(f"cancelled by {signal.Signals(signum).name}")
+        print("\nsispo: cancelling (press Ctrl-C again to abort)...", file=sys.stderr)
+
+    signal.signal(signal.SIGINT, _handler)
+    signal.signal(signal.SIGTERM, _handler)
+
+
+def cmd_batch(args, argv: list[str]) -> int:
+    """Run a project headless; returns the exit code."""
+    from .batch import run_batch
+    from .jobs import CancelToken, Progress
+    from .project import ProjectError
+    from .progress_bars import attach_bars
+
+    if not args.project:
+        print("sispo: error: --batch needs a project file", file=sys.stderr)
+        return EXIT_INVALID
+    if args.jobs < 1:
+        print(f"sispo: error: --jobs = {args.jobs}: expected an integer >= 1", file=sys.stderr)
+        return EXIT_INVALID
+    stages = [s.strip() for s in args.stages.split(",") if s.strip()] if args.stages else None
+    token, progress = CancelToken(), Progress()
+    if not args.quiet:
+        attach_bars(progress)
+    if threading_main():
+        _install_signal_handlers(token)
+    try:
+        outcome = run_batch(args.project, stages=stages, force=args.force, jobs=args.jobs, cache_dir=args.cache,
+                            out_dir=args.out, progress=progress, token=token, argv=argv)
+    except ProjectError as exc:
+        print(f"sispo: invalid project: {exc}", file=sys.stderr)
+        return EXIT_INVALID
+    except KeyboardInterrupt:
+        print("sispo: aborted", file=sys.stderr)
+        return EXIT_CANCELLED
+    for run in outcome.runs:
+        line = f"{run.run.run_id}: {run.status}"
+        line += "".join(f"  {r.name} {'cached' if r.cache_hit else r.status} {r.seconds:.2f}s" for r in run.records)
+        print(line)
+        if run.error:
+            print(f"sispo: {run.error}", file=sys.stderr)
+    print(f"results: {outcome.folder}")
+    if outcome.status == "cancelled":
+        return EXIT_CANCELLED
+    return EXIT_STAGE_FAILED if outcome.status == "failed" else EXIT_OK
+
+
+def threading_main() -> bool:
+    """True in the main thread (signal handlers can only be installed there)."""
+    import threading
+
+    return threading.current_thread() is threading.main_thread()
+
+
+def cmd_validate(args) -> int:
+    """Validate a project and print a short SI summary."""
+    from .project import ProjectError, load_project
+    from .project.study import expand_study
+
+    try:
+        project = load_project(args.project)
+        runs = expand_study(project)
+    except ProjectError as exc:
+        print(f"sispo: invalid project: {exc}", file=sys.stderr)
+        return EXIT_INVALID
+    m = project.model
+    print(f"{Path(args.project).name}: valid (schema {m.schema_version}), {len(runs)} run(s)")
+    print(f"  encounter: {m.encounter.distance:.6g} m at {m.encounter.speed:.6g} m/s, {m.encounter.date.text}")
+    print(f"  sampling: {m.sampling.frames} frames over {m.sampling.duration:.6g} s ({m.sampling.mode})")
+    print(f"  instrument: {m.instrument.width}x{m.instrument.height} px, f = {m.instrument.focal_length:.6g} m")
+    print(f"  results: {project.output_dir}")
+    for note in project.migrations:
+        print(f"  migrated {note}")
+    return EXIT_OK
+
+
+def cmd_import(args) -> int:
+    """Convert a SISPO 0.1.0 definition.json."""
+    from .project import ProjectError
+    from .project.legacy import LegacyError, import_definition
+
+    out = Path(args.output)
+    if out.exists() and not args.overwrite:
+        print(f"sispo: error: {out} exists; pass --overwrite to replace it (the old file is kept as .bak)",
+              file=sys.stderr)
+        return EXIT_INVALID
+    try:
+        project, warnings = import_definition(args.definition, out)
+    except (LegacyError, ProjectError) as exc:
+        print(f"sispo: cannot import: {exc}", file=sys.stderr)
+        return EXIT_INVALID
+    for warning in warnings:
+        print(f"warning: {warning}", file=sys.stderr)
+    project.save(out)
+    print(f"wrote {out}")
+    return EXIT_OK
+
+
+def cmd_cache(args) -> int:
+    """Cache maintenance."""
+    from .cache import Cache
+
+    cache = Cache(args.cache)
+    if args.action == "info":
+        keys = cache.keys()
+        size = sum(f.stat().st_size for f in cache.objects.rglob("*") if f.is_file())
+        print(f"cache: {cache.root}\nentries: {len(keys)}\nsize: {size / 1e6:.1f} MB")
+        return EXIT_OK
+    stats = cache.gc(dry_run=args.dry_run)
+    verb = "would remove" if args.dry_run else "removed"
+    print(f"{verb} {stats['removed']} entries ({stats['bytes_freed'] / 1e6:.1f} MB), kept {stats['kept']}")
+    return EXIT_OK
+
+
+def main(argv: list[str] | None = None, batch_only: bool = False) -> int:
+    """Entry point; ``batch_only`` (``python -m pipeline``) treats a bare project as ``--batch``."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] in SUBCOMMANDS:
+        args = _sub_parser(argv[0]).parse_args(argv[1:])
+        _setup_logging(getattr(args, "verbose", 0))
+        return {"validate": cmd_validate, "import-sispo": cmd_import, "cache": cmd_cache}[argv[0]](args)
+    args = build_parser().parse_args(argv)
+    _setup_logging(args.verbose)
+    if args.batch or batch_only:
+        return cmd_batch(args, argv)
+    print("sispo: the GUI is started by the 'sispo' command of the app; use --batch here", file=sys.stderr)
+    return EXIT_INVALID

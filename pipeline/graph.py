@@ -1,0 +1,289 @@
+"""The stage graph: stages declare inputs, output-affecting parameters and a version.
+
+A stage's cache key (see :func:`pipeline.cache.stage_key`) combines its
+parameters in SI, its ``STAGE_VERSION``, the keys of its upstream stages and
+the content hashes of its input files. Running a graph walks the stages in
+order: a stage whose key is in the cache is reused; otherwise it is computed.
+Stages with items (frames, codec levels) commit each item as its own entry as
+soon as it is done, so a killed run resumes with the finished items reused.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+import traceback
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, ClassVar
+
+from .cache import Cache, Entry, item_key, stage_key
+from .fsutil import sha256_file
+from .jobs import CancelToken, Cancelled, Progress
+
+log = logging.getLogger("sispo.graph")
+
+
+def section_params(section: Any, exclude: tuple[str, ...] = ()) -> dict:
+    """JSON-native SI parameters of a schema section, without fields that do not affect output.
+
+    Fields whose schema extra says ``affects_output = False`` (labels, colours,
+    output folder, device choice, chunk size) are left out, as are ``exclude``.
+    """
+    out = {}
+    dumped = section.model_dump(mode="json")
+    for name, info in type(section).model_fields.items():
+        extra = info.json_schema_extra if isinstance(info.json_schema_extra, dict) else {}
+        if extra.get("affects_output", True) and name not in exclude:
+            out[name] = dumped[name]
+    return out
+
+
+class StageFailed(RuntimeError):
+    """A stage raised; ``stage`` names it and the message is the user-facing reason."""
+
+    def __init__(self, stage: str, message: str, detail: str = ""):
+        super().__init__(f"stage '{stage}' failed: {message}")
+        self.stage = stage
+        self.detail = detail
+
+
+@dataclass
+class StageContext:
+    """What a stage sees while it runs."""
+
+    project: Any
+    cache: Cache
+    key: str
+    upstream: dict[str, Entry]
+    progress: Progress
+    token: CancelToken
+    jobs: int = 1
+
+    @property
+    def model(self):
+        """The validated project model (SI)."""
+        return self.project.model
+
+
+class Stage:
+    """Base class of pipeline stages.
+
+    Subclasses set ``name``, ``title``, ``STAGE_VERSION`` and ``depends_on``
+    and implement :meth:`params` and either :meth:`run` alone or
+    :meth:`items` + :meth:`run_item` (+ optionally :meth:`run` to combine).
+    """
+
+    name: ClassVar[str] = ""
+    title: ClassVar[str] = ""
+    STAGE_VERSION: ClassVar[int] = 1
+    depends_on: ClassVar[tuple[str, ...]] = ()
+
+    def params(self, model) -> dict:
+        """Output-affecting parameters, JSON-native, SI."""
+        raise NotImplementedError
+
+    def input_files(self, project) -> dict[str, Path]:
+        """Input files by role; their *content* hash enters the key."""
+        return {}
+
+    def items(self, ctx: StageContext) -> list[str] | None:
+        """Item identifiers for per-item caching, or None for a single unit."""
+        return None
+
+    def run_item(self, ctx: StageContext, item: str, folder: Path) -> Any:
+        """Compute one item into ``folder``; return a JSON-native result."""
+        raise NotImplementedError
+
+    def run(self, ctx: StageContext, folder: Path, items: dict[str, Entry]) -> Any:
+        """Compute (or combine items) into ``folder``; return a JSON-native result."""
+        return {"items": len(items)}
+
+    def report(self, ctx: StageContext, entry: Entry) -> list[tuple[str, str]]:
+        """Report sections ``(heading, html)`` for this stage's result."""
+        return []
+
+    def summary(self, entry: Entry) -> dict:
+        """Numbers for ``summary.json``."""
+        result = entry.result
+        return result if isinstance(result, dict) else {}
+
+
+@dataclass
+class StageRecord:
+    """What happened to one stage in one run (goes into the manifest)."""
+
+    name: str
+    key: str = ""
+    status: str = "pending"
+    cache_hit: bool = False
+    seconds: float = 0.0
+    items_total: int = 0
+    items_cached: int = 0
+    items_failed: int = 0
+    error: str = ""
+    entry: Entry | None = field(default=None, repr=False)
+
+    def to_json(self) -> dict:
+        """Manifest form."""
+        return {k: v for k, v in self.__dict__.items() if k != "entry"}
+
+
+class Graph:
+    """An ordered set of stages with dependency checks."""
+
+    def __init__(self, stages: list[Stage]):
+        self.stages = {s.name: s for s in stages}
+        seen: set[str] = set()
+        for stage in stages:
+            missing = [d for d in stage.depends_on if d not in seen]
+            if missing:
+                raise ValueError(f"stage {stage.name} depends on {missing} which do not precede it")
+            seen.add(stage.name)
+
+    def closure(self, requested: list[str] | None) -> list[str]:
+        """Requested stages plus everything they depend on, in graph order."""
+        if not requested:
+            return list(self.stages)
+        unknown = [r for r in requested if r not in self.stages]
+        if unknown:
+            raise KeyError(unknown[0])
+        need: set[str] = set()
+
+        def _add(name: str) -> None:
+            if name not in need:
+                need.add(name)
+                for dep in self.stages[name].depends_on:
+                    _add(dep)
+
+        for name in requested:
+            _add(name)
+        return [n for n in self.stages if n in need]
+
+
+def compute_key(stage: Stage, project, upstream: dict[str, str]) -> str:
+    """The cache key of ``stage`` for ``project`` given upstream keys."""
+    inputs = {role: sha256_file(path) for role, path in stage.input_files(project).items()}
+    return stage_key(stage.name, stage.STAGE_VERSION, stage.params(project.model), upstream, inputs)
+
+
+def _run_items(stage: Stage, ctx: StageContext, record: StageRecord, force: bool) -> dict[str, Entry]:
+    items = stage.items(ctx) or []
+    record.items_total = len(items)
+    ctx.progress.start(stage.name, total=len(items), message=stage.title)
+    done: dict[str, Entry] = {}
+    todo = []
+    for item in items:
+        entry = None if force else ctx.cache.get(item_key(ctx.key, item))
+        if entry is not None:
+            done[item] = entry
+            record.items_cached += 1
+            ctx.progress.advance(stage.name, cached=True)
+        else:
+            todo.append(item)
+    failures: dict[str, str] = {}
+
+    def _one(item: str) -> None:
+        ctx.token.check()
+        key = item_key(ctx.key, item)
+        try:
+            with ctx.cache.writer(key, {"stage": stage.name, "item": item, "parent": ctx.key}) as writer:
+                writer.result = stage.run_item(ctx, item, writer.folder)
+        except Cancelled:
+            raise
+        except Exception as exc:  # one item failing must not lose the others
+            failures[item] = f"{type(exc).__name__}: {exc}"
+            log.debug("item %s of %s failed", item, stage.name, exc_info=True)
+            ctx.progress.advance(stage.name, failed=True, message=f"{item} failed")
+            return
+        done[item] = ctx.cache.get(key)
+        ctx.progress.advance(stage.name)
+
+    if ctx.jobs > 1 and len(todo) > 1:
+        with ThreadPoolExecutor(max_workers=ctx.jobs) as pool:
+            for future in [pool.submit(_one, item) for item in todo]:
+                future.result()
+    else:
+        for item in todo:
+            _one(item)
+    record.items_failed = len(failures)
+    if failures:
+        first = next(iter(failures.items()))
+        raise StageFailed(stage.name, f"{len(failures)} of {len(items)} items failed; first: {first[0]}: {first[1]}")
+    return {item: done[item] for item in items}
+
+
+def run_stage(stage: Stage, project, cache: Cache, upstream: dict[str, Entry], progress: Progress,
+              token: CancelToken, force: bool = False, jobs: int = 1,
+              record: StageRecord | None = None) -> StageRecord:
+    """Run (or reuse) one stage; fills and returns ``record`` with ``entry`` set on success."""
+    record = record if record is not None else StageRecord(stage.name)
+    started = time.monotonic()
+    record.key = compute_key(stage, project, {name: e.key for name, e in upstream.items()})
+    ctx = StageContext(project, cache, record.key, upstream, progress, token, jobs)
+    cached = None if force else cache.get(record.key)
+    if cached is not None:
+        record.cache_hit, record.status, record.entry = True, "cached", cached
+        record.items_total = record.items_cached = len(cached.meta.get("items", {}))
+        progress.start(stage.name, total=1, message=stage.title)
+        progress.advance(stage.name, cached=True)
+        progress.finish(stage.name, "cached")
+        record.seconds = time.monotonic() - started
+        return record
+    try:
+        item_entries = _run_items(stage, ctx, record, force) if stage.items(ctx) is not None else {}
+        if not item_entries and stage.items(ctx) is None:
+            progress.start(stage.name, total=1, message=stage.title)
+        token.check()
+        with cache.writer(record.key, {"stage": stage.name, "version": stage.STAGE_VERSION,
+                                       "params": stage.params(project.model),
+                                       "upstream": {n: e.key for n, e in upstream.items()}}) as writer:
+            writer.items = {item: e.key for item, e in item_entries.items()}
+            writer.result = stage.run(ctx, writer.folder, item_entries)
+        record.entry = cache.get(record.key)
+        record.status = "done"
+        if stage.items(ctx) is None:
+            progress.advance(stage.name)
+        progress.finish(stage.name, "done")
+    except Cancelled:
+        record.status = "cancelled"
+        progress.finish(stage.name, "cancelled")
+        raise
+    except StageFailed as exc:
+        record.status, record.error = "failed", str(exc)
+        progress.finish(stage.name, "failed")
+        raise
+    except Exception as exc:
+        record.status, record.error = "failed", f"{type(exc).__name__}: {exc}"
+        progress.finish(stage.name, "failed")
+        raise StageFailed(stage.name, record.error, traceback.format_exc()) from exc
+    finally:
+        record.seconds = time.monotonic() - started
+    return record
+
+
+def run_graph(project, graph: Graph, cache: Cache, *, stages: list[str] | None = None, force: bool = False,
+              jobs: int = 1, progress: Progress | None = None, token: CancelToken | None = None,
+              records: list[StageRecord] | None = None) -> list[StageRecord]:
+    """Run the closure of ``stages`` for ``project``.
+
+    ``force`` recomputes the explicitly requested stages (all, when none are
+    named); their upstream stages are still reused from the cache. Records are
+    appended to ``records`` (when given) as stages finish, so a caller can
+    write a manifest even when a later stage fails.
+    """
+    progress = progress or Progress()
+    token = token or CancelToken()
+    records = records if records is not None else []
+    forced = set(stages) if stages else set(graph.stages)
+    entries: dict[str, Entry] = {}
+    for name in graph.closure(stages):
+        stage = graph.stages[name]
+        upstream = {dep: entries[dep] for dep in stage.depends_on}
+        record = StageRecord(name, status="running")
+        records.append(record)
+        run_stage(stage, project, cache, upstream, progress, token,
+                  force=force and name in forced, jobs=jobs, record=record)
+        entries[name] = record.entry
+    return records

@@ -1,0 +1,187 @@
+"""Reading and writing ``*.sispo`` project files (TOML).
+
+The file text is the source of truth for saving: it is kept as a ``tomlkit``
+document, so comments and layout survive load -> save; the validated
+:class:`ProjectModel` is the SI view used by the pipeline. Saves are atomic
+and keep the previous file as ``<name>.bak``.
+"""
+
+from __future__ import annotations
+
+import copy
+import os
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ..fsutil import atomic_write_text
+from .migrations import migrate
+from .schema import ProjectModel
+from .validate import ProjectError, validate_raw
+
+MAX_PROJECT_BYTES = 16 * 1024 * 1024
+
+
+def parse_text(text: str) -> dict:
+    """Parse TOML text into a plain mapping; malformed TOML becomes a one-line ProjectError."""
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ProjectError(f"malformed TOML: {str(exc).splitlines()[0]}") from None
+
+
+def read_text(path: str | os.PathLike) -> str:
+    """Read a project file as text, rejecting what is clearly not a project."""
+    p = Path(path)
+    try:
+        size = p.stat().st_size
+    except FileNotFoundError:
+        raise ProjectError(f"{p}: no such file") from None
+    if p.is_dir():
+        raise ProjectError(f"{p}: is a folder, not a project file")
+    if size == 0:
+        raise ProjectError(f"{p}: empty file, not a SISPO project")
+    if size > MAX_PROJECT_BYTES:
+        raise ProjectError(f"{p}: {size} bytes is too large for a project file")
+    data = p.read_bytes()
+    if b"\x00" in data:
+        raise ProjectError(f"{p}: binary data, not a SISPO project (TOML text expected)")
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError:
+        raise ProjectError(f"{p}: not UTF-8 text, not a SISPO project") from None
+    if not text.strip():
+        raise ProjectError(f"{p}: empty file, not a SISPO project")
+    return text
+
+
+def check_output_dir(model: ProjectModel, project_dir: Path) -> Path:
+    """Resolve ``output.dir`` and refuse paths that escape the project folder.
+
+    Absolute paths and ``..`` escapes are allowed only with
+    ``output.allow_outside = true``.
+    """
+    raw = model.output.dir
+    if not raw or "\x00" in raw:
+        raise ProjectError(f"output.dir = {raw!r}: expected a folder name", "output.dir")
+    p = Path(raw)
+    resolved = (project_dir / p).resolve() if not p.is_absolute() else p.resolve()
+    inside = resolved == project_dir.resolve() or project_dir.resolve() in resolved.parents
+    if (p.is_absolute() or not inside) and not model.output.allow_outside:
+        raise ProjectError(
+            f"output.dir = {raw!r}: expected a folder inside the project folder "
+            "(set output.allow_outside = true to write elsewhere)",
+            "output.dir",
+        )
+    return resolved
+
+
+@dataclass
+class Project:
+    """A loaded project: raw mapping (for saving/editing) plus the validated SI model.
+
+    Attributes
+    ----------
+    raw : dict
+        Plain mapping of the (migrated) file content, values as written.
+    model : ProjectModel
+        Validated SI view.
+    path : Path or None
+        File the project came from.
+    migrations : list of str
+        Migration steps applied on load (empty when the file was current).
+    """
+
+    raw: dict
+    model: ProjectModel
+    path: Path | None = None
+    migrations: list[str] = field(default_factory=list)
+    text: str | None = None
+
+    @property
+    def directory(self) -> Path:
+        """Folder relative to which paths in the project resolve."""
+        return (self.path.parent if self.path else Path.cwd()).resolve()
+
+    @property
+    def output_dir(self) -> Path:
+        """Resolved results folder (checked against escapes)."""
+        return check_output_dir(self.model, self.directory)
+
+    def with_changes(self, changes: dict[str, Any]) -> "Project":
+        """A new validated project with dotted-path values replaced (e.g. ``{"encounter.distance": "60 km"}``).
+
+        A change whose value is a table and whose target is a section is merged
+        into that section.
+        """
+        raw = copy.deepcopy(self.raw)
+        for dotted, value in changes.items():
+            set_path(raw, dotted, value)
+        project = project_from_raw(raw, self.path)
+        project.text = None
+        return project
+
+    def to_toml(self) -> str:
+        """TOML text of this project; the original text when unchanged (layout and comments kept)."""
+        if self.text is not None and not self.migrations:
+            return self.text
+        import tomlkit
+
+        return tomlkit.dumps(self.raw)
+
+    def save(self, path: str | os.PathLike | None = None) -> Path:
+        """Write atomically to ``path`` (default: where it came from), keeping a ``.bak`` of the old file."""
+        target = Path(path) if path is not None else self.path
+        if target is None:
+            raise ValueError("no path to save to")
+        text = self.to_toml()
+        validate_raw(parse_text(text))  # never write a file that would not load
+        atomic_write_text(target, text, backup=True)
+        self.path, self.text, self.migrations = Path(target), text, []
+        return Path(target)
+
+
+def set_path(raw: dict, dotted: str, value: Any) -> None:
+    """Set ``raw[a][b][c] = value`` for ``dotted = "a.b.c"``; tables merge into existing tables."""
+    parts = dotted.split(".")
+    node = raw
+    for part in parts[:-1]:
+        node = node.setdefault(part, {})
+        if not isinstance(node, dict):
+            raise ProjectError(f"{dotted}: '{part}' is not a table")
+    leaf = parts[-1]
+    if isinstance(value, dict) and isinstance(node.get(leaf), dict):
+        node[leaf] = {**node[leaf], **copy.deepcopy(value)}
+    else:
+        node[leaf] = copy.deepcopy(value)
+
+
+def project_from_raw(raw: dict, path: Path | None = None) -> Project:
+    """Migrate and validate a mapping into a :class:`Project`."""
+    migrated, applied = migrate(raw)
+    model = validate_raw(migrated)
+    project = Project(raw=migrated, model=model, path=Path(path) if path else None, migrations=applied)
+    check_output_dir(model, project.directory)
+    return project
+
+
+def load_project(path: str | os.PathLike) -> Project:
+    """Load, migrate and validate a project file.
+
+    Raises
+    ------
+    ProjectError
+        One line naming the problem; nothing is written.
+    """
+    text = read_text(path)
+    project = project_from_raw(parse_text(text), Path(path))
+    project.text = text
+    return project
+
+
+def loads_project(text: str, path: str | os.PathLike | None = None) -> Project:
+    """Validate a project from TOML text (``path`` sets the folder paths resolve against)."""
+    project = project_from_raw(parse_text(text), Path(path) if path else None)
+    project.text = text
+    return project

@@ -1,0 +1,59 @@
+"""Generate the project-file reference (``docs/project-file.md``) from the schema.
+
+``python -m pipeline.project.reference > docs/project-file.md``; a test checks
+the committed file is current, so the documentation cannot drift from the code.
+"""
+
+from __future__ import annotations
+
+import sys
+from typing import Any
+
+from pydantic_core import PydanticUndefined
+
+from .schema import SCHEMA_VERSION, ProjectModel
+from .validate import _submodel
+
+
+def _default(info) -> str:
+    if info.is_required():
+        return "**required**"
+    value: Any = info.default
+    if value is PydanticUndefined and info.default_factory is not None:
+        value = info.default_factory()
+    if value is None:
+        return "—"
+    return f"`{value!r}`".replace("|", "\\|")
+
+
+def render() -> str:
+    """Markdown text of the reference."""
+    lines = [
+        "# Project file reference (`*.sispo`)",
+        "",
+        f"Generated from the schema (version {SCHEMA_VERSION}) by `python -m pipeline.project.reference`; do not edit.",
+        "",
+        "A project is TOML. `schema_version` comes first; every dimensional value is a string with a unit",
+        "(`\"50 km\"`, `\"10 km/s\"`, `\"3.408 deg\"`), every date carries its time scale",
+        "(`\"2017-08-15T12:00:00 TDB\"`; TDB, TT, UTC or TAI). Values are converted once to SI (m, s, rad).",
+        "Fields marked *cosmetic* do not affect results and never invalidate the cache.",
+        "",
+    ]
+    for section, sinfo in ProjectModel.model_fields.items():
+        model = _submodel(sinfo.annotation)
+        if model is None:
+            continue
+        lines += [f"## [{section}]", "", (model.__doc__ or "").strip().splitlines()[0], "",
+                  "| key | default | description |", "|---|---|---|"]
+        for name, info in model.model_fields.items():
+            extra = info.json_schema_extra if isinstance(info.json_schema_extra, dict) else {}
+            desc = (info.description or "").replace("|", "\\|")
+            if extra.get("affects_output") is False:
+                desc = (desc + " *(cosmetic)*").strip()
+            lines.append(f"| `{name}` | {_default(info)} | {desc} |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    sys.stdout.write(render())

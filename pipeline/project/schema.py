@@ -1,0 +1,265 @@
+"""The project schema: one pydantic model per section of a ``*.sispo`` file.
+
+Every dimensional field is written with a unit in the file and held in SI
+(float64) after validation; dates are :class:`~pipeline.timescales.Epoch` in
+TDB. ``SCHEMA_VERSION`` is the version this code writes; older files are
+upgraded by :mod:`pipeline.project.migrations`.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Literal, Optional, Union
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from .fields import (
+    Angle,
+    Duration,
+    Electrons,
+    EpochField,
+    Inclination,
+    Latitude,
+    Length,
+    cosmetic,
+    integer,
+    number,
+    quantity,
+)
+
+SCHEMA_VERSION = 1
+
+SHAPE_RESOURCES = ("steins", "toutatis", "gaspra")
+CODECS = (
+    "png", "tiff_deflate", "tiff_lzw", "exr", "bz2", "gzip", "lzma", "zlib", "zstd",
+    "jpeg", "jpeg2000", "jpegls", "jpegxl", "webp", "lerc", "aec",
+)
+
+
+class Section(BaseModel):
+    """Base of all sections: unknown keys rejected, values immutable after validation."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
+
+
+class ProjectInfo(Section):
+    """Descriptive information; nothing here affects results."""
+
+    name: str = cosmetic("untitled", "Project name shown in the GUI and report.")
+    description: str = cosmetic("", "Free text.")
+    color: str = cosmetic("#1f77b4", "Colour used for this project in plots.")
+
+
+class Body(Section):
+    """The small body: truth shape, size, surface and rotation."""
+
+    name: str = cosmetic("body", "Label of the body.")
+    shape: str = Field("procedural", description="'procedural', 'file', or a shipped model name.")
+    shape_file: Optional[str] = Field(None, description="Mesh file (OBJ/PLY/STL/glTF) when shape = 'file'.")
+    shape_unit: Literal["m", "km"] = Field("km", description="Length unit of the vertices in shape_file.")
+    diameter: Length = Field(..., description="Volume-equivalent diameter [m].")
+    axis_ratios: tuple[number(gt=0, le=1), number(gt=0, le=1)] = Field(
+        (0.9, 0.75), description="b/a and c/a of the procedural shape."
+    )
+    seed: integer(ge=0) = Field(0, description="Seed of the procedural shape and albedo texture.")
+    albedo: number(gt=0, le=1) = Field(0.15, description="Albedo (see albedo_convention).")
+    albedo_convention: Literal["geometric", "lambert"] = "geometric"
+    reflectance: Literal["lambert", "lommel_seeliger", "oren_nayar"] = "lommel_seeliger"
+    pole_ra: Angle = Field("0 deg", description="Right ascension of the spin pole, ICRF [rad].")
+    pole_dec: Latitude = Field("90 deg", description="Declination of the spin pole, ICRF [rad].")
+    prime_meridian: Angle = Field("0 deg", description="Prime-meridian angle W0 at rotation_epoch [rad].")
+    rotation_period: Duration = Field("2.26 h", description="Sidereal rotation period [s].")
+    rotation_epoch: Optional[EpochField] = Field(None, description="Epoch of W0; default: encounter date.")
+
+    @model_validator(mode="after")
+    def _shape_source(self) -> "Body":
+        if self.shape not in ("procedural", "file") + SHAPE_RESOURCES:
+            raise ValueError(
+                f"body.shape = {self.shape!r}: expected 'procedural', 'file' or one of "
+                + ", ".join(SHAPE_RESOURCES)
+            )
+        if self.shape == "file" and not self.shape_file:
+            raise ValueError("body.shape_file: required when body.shape = 'file'")
+        return self
+
+
+class Orbit(Section):
+    """Heliocentric osculating Keplerian elements of the body."""
+
+    frame: Literal["ecliptic_j2000", "icrf"] = "ecliptic_j2000"
+    epoch: EpochField = Field(..., description="Epoch of the elements (with time scale).")
+    a: quantity("length", nonzero=True) = Field(..., description="Semi-major axis [m]; negative for e > 1.")
+    e: number(ge=0, le=1e3) = Field(..., description="Eccentricity.")
+    i: Inclination = Field(..., description="Inclination [rad].")
+    omega: Angle = Field(..., description="Argument of periapsis [rad].")
+    Omega: Angle = Field(..., description="Longitude of the ascending node [rad].")
+    M: Angle = Field(..., description="Mean anomaly at epoch [rad].")
+    mu: quantity("gm", gt=0) = Field("1.32712440018e20 m3/s2", description="GM of the central body [m^3/s^2].")
+
+    @model_validator(mode="after")
+    def _a_consistent_with_e(self) -> "Orbit":
+        if self.e < 1 and self.a <= 0:
+            raise ValueError(f"orbit.a = {self.a:g} m: expected a > 0 for an ellipse (e < 1)")
+        if self.e > 1 and self.a >= 0:
+            raise ValueError(f"orbit.a = {self.a:g} m: expected a < 0 for a hyperbola (e > 1), a = -q/(e-1)")
+        if self.e == 1:
+            raise ValueError("orbit.e = 1: a parabola has no semi-major axis; use e = 1 +/- 1e-9")
+        return self
+
+
+class Encounter(Section):
+    """The spacecraft's fly-by relative to the body."""
+
+    date: EpochField = Field(..., description="Closest-approach date (with time scale).")
+    distance: Length = Field(..., description="Closest-approach distance from the body centre [m].")
+    speed: quantity("speed", gt=0) = Field(..., description="Relative speed [m/s].")
+    approach: Literal["body_velocity", "vector", "radec"] = "body_velocity"
+    approach_vector: Optional[tuple[float, float, float]] = None
+    approach_ra: Optional[Angle] = None
+    approach_dec: Optional[Latitude] = None
+    side: Literal["with_sunnyside", "with_terminator", "b_plane_angle"] = "with_sunnyside"
+    b_plane_angle: Angle = "0 deg"
+
+    @model_validator(mode="after")
+    def _approach_given(self) -> "Encounter":
+        if self.approach == "vector":
+            v = self.approach_vector
+            if v is None or not all(math.isfinite(x) for x in v) or math.hypot(*v) == 0:
+                raise ValueError("encounter.approach_vector: expected a non-zero [x, y, z] when approach = 'vector'")
+        if self.approach == "radec" and (self.approach_ra is None or self.approach_dec is None):
+            raise ValueError("encounter.approach_ra/approach_dec: required when approach = 'radec'")
+        return self
+
+
+class Sampling(Section):
+    """Frame times around closest approach."""
+
+    duration: Duration = Field(..., description="Total time span, centred on closest approach [s].")
+    frames: integer(ge=1, le=100_000) = Field(..., description="Number of frames.")
+    mode: Literal["linear", "sinh", "list"] = "linear"
+    slowmotion_factor: number(gt=0, le=1e6) = Field(10.0, description="Time compression near CA for mode 'sinh'.")
+    times: Optional[list[quantity("time")]] = Field(None, description="Explicit times from CA for mode 'list' [s].")
+    exposure: Duration = Field("1 ms", description="Exposure time per frame [s].")
+
+    @model_validator(mode="after")
+    def _times_for_list(self) -> "Sampling":
+        if self.mode == "list" and (not self.times or len(self.times) != self.frames):
+            raise ValueError("sampling.times: expected a list of 'frames' times when mode = 'list'")
+        return self
+
+
+class Instrument(Section):
+    """Camera and detector geometry."""
+
+    width: integer(ge=1, le=16384) = Field(..., description="Image width [px].")
+    height: integer(ge=1, le=16384) = Field(..., description="Image height [px].")
+    pixel_pitch: Length = Field(..., description="Pixel pitch [m].")
+    focal_length: Length = Field(..., description="Focal length [m].")
+    aperture: Length = Field(..., description="Aperture diameter [m].")
+    wavelength: Length = Field("550 nm", description="Central wavelength [m].")
+    quantum_efficiency: number(gt=0, le=1) = 0.25
+    bit_depth: integer(ge=1, le=16) = 8
+
+
+class Render(Section):
+    """Final-frame renderer settings."""
+
+    engine: Literal["cycles", "quicklook"] = "cycles"
+    samples: Union[Literal["auto"], integer(ge=1, le=1_000_000)] = "auto"
+    noise_fraction: number(gt=0, le=1) = Field(0.33, description="Render noise / shot noise for samples='auto'.")
+    max_bounces: integer(ge=0, le=64) = 2
+    device: Literal["AUTO", "CPU", "GPU"] = Field("AUTO", json_schema_extra={"affects_output": False})
+    denoise: bool = False
+    crop_margin: integer(ge=0, le=4096) = Field(16, description="Margin around the body's box [px].")
+    seed: integer(ge=0) = 0
+    chunk_size: integer(ge=1, le=10_000) = Field(8, json_schema_extra={"affects_output": False})
+
+
+class Stars(Section):
+    """Star background from Gaia DR3."""
+
+    enabled: bool = True
+    faint_population: bool = False
+    seed: integer(ge=0) = 0
+
+
+class Sensor(Section):
+    """Detector radiometry and noise."""
+
+    read_noise: Electrons = "5 e-"
+    dark_current: quantity("electron_rate", ge=0) = "0.5 e-/s"
+    full_well: quantity("electrons", gt=0) = "20 ke-"
+    gain: Union[Literal["auto"], quantity("gain", gt=0)] = Field("auto", description="'auto': full well maps to full scale.")
+    bias: quantity("adu", ge=0) = "0 ADU"
+    psf: Literal["gaussian", "none"] = "gaussian"
+    psf_diffraction_factor: number(gt=0, le=100) = 2.0
+    exposure_mode: Literal["fixed", "auto"] = "fixed"
+    seed: integer(ge=0) = 0
+
+
+class Compression(Section):
+    """Codec applied to the science frames."""
+
+    codec: Literal[CODECS] = "png"
+    level: Optional[number(ge=0, le=1e6)] = None
+    crop: bool = False
+    crop_margin: integer(ge=0, le=4096) = 16
+
+
+class Reconstruction(Section):
+    """Structure-from-Motion and meshing."""
+
+    enabled: bool = True
+    max_features: integer(ge=64, le=1_000_000) = 8192
+    matcher: Literal["sequential", "exhaustive", "spatial"] = "sequential"
+    overlap: integer(ge=1, le=1000) = 10
+    mappers: list[Literal["incremental", "global", "prior", "known_poses"]] = ["incremental"]
+    prior_sigma: Length = "10 m"
+    dense: Literal["none", "sgbm", "colmap"] = "sgbm"
+    mesh: Literal["none", "poisson"] = "poisson"
+
+
+class Evaluation(Section):
+    """Scoring of reconstructions against the truth."""
+
+    tolerance: number(gt=0, le=1) = Field(0.01, description="Distance threshold as a fraction of the body radius.")
+    sample_points: integer(ge=100, le=100_000_000) = 200_000
+
+
+class Output(Section):
+    """Where results go; does not affect results themselves."""
+
+    dir: str = cosmetic("results", "Results folder, relative to the project file.")
+    allow_outside: bool = cosmetic(False, "Allow 'dir' outside the project folder.")
+    previews: bool = True
+    report: bool = cosmetic(True, "Write report.html.")
+
+
+class Study(Section):
+    """Sweep axes: each axis maps a dotted field path (or a section) to a list of values."""
+
+    mode: Literal["product", "zip"] = "product"
+    axes: dict[str, list[Any]] = Field(default_factory=dict)
+
+
+class ProjectModel(Section):
+    """A whole validated project (SI values)."""
+
+    schema_version: int
+    project: ProjectInfo = ProjectInfo()
+    body: Body
+    orbit: Orbit
+    encounter: Encounter
+    sampling: Sampling
+    instrument: Instrument
+    render: Render = Render()
+    stars: Stars = Stars()
+    sensor: Sensor = Sensor()
+    compression: Compression = Compression()
+    reconstruction: Reconstruction = Reconstruction()
+    evaluation: Evaluation = Evaluation()
+    output: Output = Output()
+    study: Study = Study()
+
+
+SECTIONS = tuple(name for name in ProjectModel.model_fields if name != "schema_version")

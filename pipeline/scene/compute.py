@@ -1,0 +1,118 @@
+"""Per-frame scene geometry from a validated project (no I/O).
+
+All quantities are float64 SI in ICRF unless named otherwise; the table's
+keys and units are listed in :data:`COLUMNS` (also written to the stage's
+``frames.json`` so the file documents itself).
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+
+from .geometry import (b_plane_direction, body_from_icrf, camera_from_icrf, flyby_relative, phase_angle,
+                       radec_to_unit, to_icrf, unit)
+from .orbit import state_from_elements
+from .sampling import frame_times
+
+COLUMNS = {
+    "t_s": "time from closest approach [s, TDB]",
+    "tdb_jd1, tdb_jd2": "two-part TDB Julian date of the frame",
+    "body_r_m, body_v_mps": "body heliocentric position [m] and velocity [m/s], ICRF",
+    "sc_r_m, sc_v_mps": "spacecraft heliocentric position and velocity, ICRF",
+    "rel_r_m, rel_v_mps": "spacecraft minus body, ICRF (formed in float64 before any float32)",
+    "sun_dir": "unit vector body -> Sun, ICRF",
+    "R_cam_from_icrf": "3x3 rotation ICRF -> camera (+z boresight, +x right, +y down)",
+    "R_body_from_icrf": "3x3 rotation ICRF -> body-fixed",
+    "R_cam_from_body": "3x3 rotation body-fixed -> camera",
+    "cam_pos_body_m": "camera centre in the body-fixed frame [m]",
+    "sun_dir_body": "unit vector body -> Sun in the body-fixed frame",
+    "distance_m": "camera - body centre distance [m]",
+    "phase_rad": "Sun-body-camera phase angle [rad]",
+    "apparent_diameter_px": "angular diameter of the volume-equivalent sphere [px]",
+    "gsd_m": "ground sample distance at the sub-camera point [m/px]",
+}
+
+
+class SceneError(ValueError):
+    """The scenario is impossible (e.g. closest approach inside the body)."""
+
+
+@dataclass
+class SceneTable:
+    """Per-frame arrays (see :data:`COLUMNS`) and scalar facts of the encounter."""
+
+    arrays: dict[str, np.ndarray]
+    facts: dict[str, float | str]
+
+
+def approach_direction(enc, body_v_icrf: np.ndarray) -> np.ndarray:
+    """Unit approach direction from the encounter settings."""
+    if enc.approach == "body_velocity":
+        return unit(body_v_icrf)
+    if enc.approach == "vector":
+        return unit(np.asarray(enc.approach_vector, dtype=np.float64))
+    return radec_to_unit(enc.approach_ra, enc.approach_dec)
+
+
+def build_scene(model) -> SceneTable:
+    """Compute the per-frame geometry of a project.
+
+    Raises
+    ------
+    SceneError
+        When closest approach lies inside the body.
+    """
+    orbit, enc, smp, inst, body = model.orbit, model.encounter, model.sampling, model.instrument, model.body
+    radius = 0.5 * body.diameter
+    if enc.distance <= radius:
+        raise SceneError(f"encounter.distance = {enc.distance:g} m is inside the body "
+                         f"(volume-equivalent radius {radius:g} m)")
+    t = frame_times(smp.mode, smp.duration, smp.frames, smp.slowmotion_factor, smp.times)
+    dt_epoch = enc.date.seconds_since(orbit.epoch) + t
+    r_el, v_el = state_from_elements(orbit.a, orbit.e, orbit.i, orbit.omega, orbit.Omega, orbit.M, orbit.mu, dt_epoch)
+    body_r, body_v = to_icrf(r_el, orbit.frame), to_icrf(v_el, orbit.frame)
+    r_ca, v_ca = state_from_elements(orbit.a, orbit.e, orbit.i, orbit.omega, orbit.Omega, orbit.M, orbit.mu,
+                                     enc.date.seconds_since(orbit.epoch))
+    body_r_ca, body_v_ca = to_icrf(r_ca, orbit.frame), to_icrf(v_ca, orbit.frame)
+    sun_ca = unit(-body_r_ca)
+    u = approach_direction(enc, body_v_ca)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        b_dir = b_plane_direction(u, sun_ca, enc.side, enc.b_plane_angle)
+    rel_r, rel_v = flyby_relative(t, u, b_dir, enc.distance, enc.speed)
+    sun_dir = unit(-body_r)
+    distance = np.linalg.norm(rel_r, axis=-1)
+    R_cam = camera_from_icrf(-rel_r, rel_v)
+    epoch_rot = body.rotation_epoch or enc.date
+    w = body.prime_meridian + 2.0 * math.pi * (enc.date.seconds_since(epoch_rot) + t) / body.rotation_period
+    R_body = body_from_icrf(body.pole_ra, body.pole_dec, w)
+    R_cam_body = R_cam @ np.swapaxes(R_body, -1, -2)
+    focal_px = inst.focal_length / inst.pixel_pitch
+    jd2 = enc.date.jd2 + t / 86400.0
+    arrays = {
+        "t_s": t, "tdb_jd1": np.full_like(t, enc.date.jd1), "tdb_jd2": jd2,
+        "body_r_m": body_r, "body_v_mps": body_v, "sc_r_m": body_r + rel_r, "sc_v_mps": body_v + rel_v,
+        "rel_r_m": rel_r, "rel_v_mps": rel_v, "sun_dir": sun_dir,
+        "R_cam_from_icrf": R_cam, "R_body_from_icrf": R_body, "R_cam_from_body": R_cam_body,
+        "cam_pos_body_m": np.einsum("nij,nj->ni", R_body, rel_r),
+        "sun_dir_body": np.einsum("nij,nj->ni", R_body, sun_dir),
+        "distance_m": distance, "phase_rad": phase_angle(sun_dir, unit(rel_r)),
+        "apparent_diameter_px": 2.0 * np.arcsin(np.minimum(1.0, radius / distance)) * focal_px,
+        "gsd_m": (distance - radius) / focal_px,
+    }
+    facts = {
+        "closest_approach_m": float(enc.distance), "closest_approach_tdb": enc.date.text,
+        "min_sampled_distance_m": float(distance.min()), "frames": int(t.size),
+        "heliocentric_distance_au": float(np.linalg.norm(body_r_ca) / 149_597_870_700.0),
+        "phase_at_ca_deg": float(math.degrees(phase_angle(sun_ca, b_dir))),
+        "max_apparent_diameter_px": float(arrays["apparent_diameter_px"].max()),
+        "min_apparent_diameter_px": float(arrays["apparent_diameter_px"].min()),
+        "body_fills_frame_frames": int(np.sum(arrays["apparent_diameter_px"] >= min(inst.width, inst.height))),
+        "sub_pixel_frames": int(np.sum(arrays["apparent_diameter_px"] < 1.0)),
+        "warnings": [str(w.message) for w in caught],
+    }
+    return SceneTable(arrays, facts)

@@ -1,0 +1,104 @@
+"""Dates with an explicit time scale, converted once to TDB.
+
+A project writes dates as ``"2017-08-15T12:00:00 TDB"``; the scale suffix is
+mandatory because 69 s of UTC/TDB confusion moves a near-Earth asteroid by
+about a thousand kilometres. Conversion goes through astropy (imported lazily
+so that ``import pipeline`` stays fast) with automatic downloads disabled:
+leap seconds come from the bundled ``astropy-iers-data``.
+
+The canonical internal value is a two-part Julian date in TDB
+(``jd1`` integer-ish day, ``jd2`` fraction), as in SOFA/ERFA, which keeps
+sub-microsecond precision; ``seconds_since_j2000`` gives float64 seconds.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+SCALES = ("TDB", "TT", "UTC", "TAI")
+J2000_JD = 2451545.0
+DAY_S = 86400.0
+
+_DATE_RE = re.compile(
+    r"^\s*(\d{4}-\d{2}-\d{2})[T ](\d{2}:\d{2}(?::\d{2}(?:\.\d+)?)?)\s+([A-Za-z]+)\s*$"
+)
+
+
+class DateError(ValueError):
+    """A date string could not be parsed; the message says what was expected."""
+
+
+@dataclass(frozen=True)
+class Epoch:
+    """An instant as a two-part TDB Julian date.
+
+    Attributes
+    ----------
+    jd1, jd2 : float
+        TDB Julian date split for precision (``jd1 + jd2``).
+    text : str
+        The text the user wrote, kept for saving and display.
+    """
+
+    jd1: float
+    jd2: float
+    text: str
+
+    def seconds_since_j2000(self) -> float:
+        """TDB seconds since J2000.0 (2000-01-01T12:00:00 TDB), float64."""
+        return ((self.jd1 - J2000_JD) + self.jd2) * DAY_S
+
+    def seconds_since(self, other: "Epoch") -> float:
+        """TDB seconds from ``other`` to ``self``, differenced in two parts for precision."""
+        return ((self.jd1 - other.jd1) + (self.jd2 - other.jd2)) * DAY_S
+
+    def canonical(self) -> dict:
+        """JSON-able canonical form (TDB two-part JD) for cache keys."""
+        return {"tdb_jd1": self.jd1, "tdb_jd2": self.jd2}
+
+
+def astropy_time():
+    from astropy.time import Time
+    from astropy.utils import iers
+
+    iers.conf.auto_download = False  # no network at run time
+    return Time
+
+
+def parse_epoch(value: object) -> Epoch:
+    """Parse ``"YYYY-MM-DDTHH:MM:SS[.f] SCALE"`` with SCALE in TDB, TT, UTC, TAI.
+
+    Raises
+    ------
+    DateError
+        When the text has no time scale, an unknown scale or an invalid date.
+    """
+    expected = "expected a date with time scale, e.g. '2017-08-15T12:00:00 TDB' (scales: " + ", ".join(
+        SCALES
+    ) + ")"
+    if not isinstance(value, str):
+        kind = "a TOML datetime has no time scale" if hasattr(value, "isoformat") else "not a string"
+        raise DateError(f"{expected}; {kind}")
+    match = _DATE_RE.match(value)
+    if match is None:
+        raise DateError(expected)
+    day, clock, scale = match.groups()
+    if scale.upper() not in SCALES:
+        raise DateError(f"{expected}; unknown scale '{scale}'")
+    if clock.count(":") == 1:
+        clock += ":00"
+    time_cls = astropy_time()
+    try:
+        t = time_cls(f"{day}T{clock}", format="isot", scale=scale.lower(), precision=9)
+        tdb = t.tdb
+    except Exception as exc:  # astropy raises several types for invalid dates
+        raise DateError(f"{expected}; {str(exc).splitlines()[0]}") from None
+    return Epoch(float(tdb.jd1), float(tdb.jd2), value.strip())
+
+
+def format_epoch(epoch: Epoch, scale: str = "TDB") -> str:
+    """Format an epoch as ISO text in ``scale`` with millisecond-free nanosecond precision."""
+    time_cls = astropy_time()
+    t = time_cls(epoch.jd1, epoch.jd2, format="jd", scale="tdb", precision=6)
+    return f"{getattr(t, scale.lower()).isot} {scale}"

@@ -1,0 +1,80 @@
+"""Property-based test: random mutations of the example projects never reach the user as a traceback.
+
+Each mutated file goes through the real command line (``sispo validate`` and, for a share of the
+cases, ``sispo --batch``); the outcome must be exit 0 or exit 2 with exactly one line on stderr.
+"""
+
+from __future__ import annotations
+
+import io
+import tomllib
+from contextlib import redirect_stderr, redirect_stdout
+from pathlib import Path
+
+import tomlkit
+from hypothesis import HealthCheck, given, settings, strategies as st
+
+from pipeline import cli
+
+from conftest import EXAMPLES
+
+TEXTS = {p.name: p.read_text() for p in sorted(EXAMPLES.glob("*.sispo"))}
+LEAVES = {
+    name: [(s, k) for s, v in tomllib.loads(text).items() if isinstance(v, dict) for k in v]
+    for name, text in TEXTS.items()
+}
+
+values = st.one_of(
+    st.integers(-10**20, 10**20), st.floats(allow_nan=True, allow_infinity=True), st.booleans(),
+    st.text(max_size=20), st.sampled_from(["50", "50 kg", "-1 km", "1e999 m", "nan km", "0 s", "auto", "../x",
+                                           "2017-02-30T00:00:00 TDB", "10 km/s", "3 deg", "", " "]),
+    st.lists(st.integers(-5, 5), max_size=3), st.dictionaries(st.text(max_size=5), st.integers(), max_size=2),
+)
+
+
+def _mutate(data, name, choice, value, key):
+    section, field = LEAVES[name][choice % len(LEAVES[name])]
+    doc = tomlkit.parse(TEXTS[name])
+    op = choice % 4
+    if op == 0:
+        del doc[section][field]
+    elif op == 1:
+        doc[section][field] = value
+    elif op == 2:
+        doc[section][key or "x"] = value
+    else:
+        doc[key or "x"] = value
+    return tomlkit.dumps(doc)
+
+
+def _run(argv) -> tuple[int, str]:
+    err = io.StringIO()
+    with redirect_stderr(err), redirect_stdout(io.StringIO()):
+        try:
+            code = cli.main(argv)
+        except SystemExit as exc:
+            code = exc.code
+    return code, err.getvalue()
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(name=st.sampled_from(sorted(TEXTS)), choice=st.integers(0, 10_000), value=values,
+       key=st.text(alphabet="abcdefghijklmnopqrstuvwxyz_", max_size=8), truncate=st.integers(0, 3000),
+       batch=st.integers(0, 9))
+def test_mutated_projects_fail_cleanly(tmp_path_factory, name, choice, value, key, truncate, batch):
+    folder = tmp_path_factory.mktemp("fuzz")
+    path = folder / name
+    try:
+        text = _mutate(None, name, choice, value, key)
+    except Exception:  # tomlkit cannot represent the value (e.g. NaN key): try a truncation instead
+        text = TEXTS[name]
+    if truncate % 4 == 0:
+        text = text[: truncate]
+    path.write_text(text)
+    argv = ["validate", str(path)] if batch else ["--batch", str(path), "-q", "--cache", str(folder / "c"),
+                                                    "--stages", "scene"]
+    code, err = _run(argv)
+    assert "Traceback" not in err
+    assert code in (0, 2, 3), (code, err)
+    if code in (2, 3):
+        assert len(err.strip().splitlines()) == 1, err

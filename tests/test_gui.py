@@ -1,0 +1,40 @@
+"""The GUI entry: the window opens on the example project and shows its values (screenshot saved)."""
+
+from __future__ import annotations
+
+import pytest
+
+pytest.importorskip("PySide6")
+
+from app.main_window import MainWindow  # noqa: E402
+
+from conftest import EXAMPLES, artifacts_dir  # noqa: E402
+
+
+@pytest.fixture
+def window(qtbot):
+    win = MainWindow(str(EXAMPLES / "didymos_flyby.sispo"))
+    qtbot.addWidget(win)
+    win.show()
+    qtbot.waitExposed(win)
+    yield win
+    win.close()
+
+
+def test_window_shows_project(window, qtbot):
+    assert "Didymos" in window.windowTitle()
+    assert "50 km" in window.banner.text() and "2464×2054" in window.banner.text()
+    fields = [window.table.item(i, 0).text() for i in range(window.table.rowCount())]
+    assert "encounter.distance" in fields and "orbit.a" in fields
+    shot = window.grab()
+    assert shot.width() > 100
+    shot.save(str(artifacts_dir() / "main_window.png"))
+
+
+def test_invalid_project_is_reported_not_raised(qtbot, tmp_path):
+    bad = tmp_path / "bad.sispo"
+    bad.write_text((EXAMPLES / "quick.sispo").read_text().replace('distance = "20 km"', 'distance = "20"'))
+    win = MainWindow(str(bad))
+    qtbot.addWidget(win)
+    assert win.project is None and "encounter.distance" in win.banner.text()
+    win.close()
