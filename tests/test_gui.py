@@ -38,3 +38,24 @@ def test_invalid_project_is_reported_not_raised(qtbot, tmp_path):
     qtbot.addWidget(win)
     assert win.project is None and "encounter.distance" in win.banner.text()
     win.close()
+
+
+def test_sispo_command_opens_the_window(tmp_path):
+    """`sispo PROJECT.sispo` starts the GUI event loop (kept alive until terminated)."""
+    import os
+    import subprocess
+    import sys
+    import time
+
+    from conftest import ROOT
+
+    env = dict(os.environ)
+    env.setdefault("QT_QPA_PLATFORM", "offscreen")
+    proc = subprocess.Popen([sys.executable, "-m", "app.cli", str(EXAMPLES / "didymos_flyby.sispo")], cwd=ROOT,
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(4.0)
+    alive = proc.poll() is None
+    proc.terminate()
+    _, err = proc.communicate(timeout=10)
+    assert alive, err
+    assert "Traceback" not in err

@@ -62,6 +62,11 @@ class Body(Section):
         (0.9, 0.75), description="b/a and c/a of the procedural shape."
     )
     seed: integer(ge=0) = Field(0, description="Seed of the procedural shape and albedo texture.")
+    relief: number(ge=0, le=0.5) = Field(0.06, description="Procedural relief amplitude as a fraction of the radius.")
+    craters: integer(ge=0, le=100_000) = Field(150, description="Number of procedural craters (N(>D) ~ D^-2).")
+    boulders: integer(ge=0, le=100_000) = Field(300, description="Number of procedural boulders (N(>D) ~ D^-3).")
+    max_faces: integer(ge=80, le=50_000_000) = Field(
+        1_310_720, description="Memory cap on procedural faces; facets otherwise <= 0.5 px at closest approach.")
     albedo: number(gt=0, le=1) = Field(0.15, description="Albedo (see albedo_convention).")
     albedo_convention: Literal["geometric", "lambert"] = "geometric"
     reflectance: Literal["lambert", "lommel_seeliger", "oren_nayar"] = "lommel_seeliger"

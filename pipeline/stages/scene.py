@@ -22,7 +22,7 @@ class SceneStage(Stage):
 
     name = "scene"
     title = "Scene geometry"
-    STAGE_VERSION = 1
+    STAGE_VERSION = 2
     depends_on = ()
 
     def params(self, model) -> dict:
@@ -32,19 +32,41 @@ class SceneStage(Stage):
             "orbit": section_params(model.orbit),
             "encounter": section_params(model.encounter),
             "sampling": section_params(model.sampling),
-            "body": section_params(model.body, exclude=("albedo", "albedo_convention", "reflectance")),
+            "body": section_params(model.body, exclude=("albedo", "albedo_convention", "reflectance", "shape_file")),
             "instrument": {k: inst[k] for k in ("width", "height", "pixel_pitch", "focal_length")},
         }
+
+    def input_files(self, project) -> dict[str, Path]:
+        """The shape model file (shipped or the user's), hashed by content."""
+        from ..scene.shapes import shape_source
+
+        source = shape_source(project.model.body, project.directory)
+        return {"shape": source} if source is not None and source.is_file() else {}
 
     def run(self, ctx: StageContext, folder: Path, items) -> dict:
         import numpy as np
 
         from ..scene.compute import COLUMNS, build_scene
+        from ..scene.shapes import build_truth, write_ply
         from ..timescales import astropy_time
 
         table = build_scene(ctx.model)
         a = table.arrays
         np.savez(folder / "frames.npz", **a)
+        ctx.progress.message(self.name, "truth shape")
+        ctx.token.check()
+        truth = build_truth(ctx.model.body, ctx.project.directory, float(a["gsd_m"].min()))
+        write_ply(truth, folder / "truth.ply")
+        extent = truth.vertices.max(axis=0) - truth.vertices.min(axis=0)
+        table.facts.update({
+            "truth_vertices": int(len(truth.vertices)), "truth_faces": int(len(truth.faces)),
+            "truth_extent_m": [float(x) for x in extent],
+            "truth_max_radius_m": float(np.linalg.norm(truth.vertices, axis=1).max()),
+            "truth_notes": truth.notes,
+        })
+        if table.facts["truth_max_radius_m"] >= ctx.model.encounter.distance:
+            table.facts["warnings"].append("closest approach is within the body's largest radius: the spacecraft "
+                                           "may pass through the surface")
         time_cls = astropy_time()
         utc = time_cls(a["tdb_jd1"], a["tdb_jd2"], format="jd", scale="tdb").utc.isot
         buffer = io.StringIO()
@@ -79,5 +101,8 @@ class SceneStage(Stage):
                 ["phase angle at CA", f"{facts['phase_at_ca_deg']:.3f} deg"],
                 ["apparent diameter", f"{facts['min_apparent_diameter_px']:.1f} - {facts['max_apparent_diameter_px']:.1f} px"],
                 ["frames filling the image / sub-pixel", f"{facts['body_fills_frame_frames']} / {facts['sub_pixel_frames']}"]]
+        rows += [["truth mesh", f"{facts['truth_faces']} faces, extent "
+                  + " x ".join(f"{x:.0f}" for x in facts["truth_extent_m"]) + " m (truth.ply)"]]
+        rows += [["truth note", n] for n in facts.get("truth_notes", [])]
         rows += [["warning", w] for w in facts.get("warnings", [])]
         return [(self.title, rep.table(["quantity", "value"], rows) + rep.img_tag(rep.figure_png(fig), "geometry"))]
