@@ -4,7 +4,8 @@ Measured in one run, side by side (machines are noisy, compare ratios):
 * ``import pipeline`` (fresh interpreter, best of 5);
 * loading and validating the Didymos example;
 * computing a stage cache key;
-* the scene geometry for 120 and 10 000 frames, vectorised vs a naive per-frame loop.
+* the scene geometry for 120 and 10 000 frames, vectorised vs a naive per-frame loop;
+* one star query (k-d tree) vs a brute-force scan of the whole catalogue.
 
 Usage: ``python benchmarks/bench_foundation.py [--out build/bench/foundation.json]``
 """
@@ -72,8 +73,26 @@ def main() -> int:
         model = project.with_changes({"sampling.frames": frames}).model
         vec = best_of(lambda: build_scene(model), repeat=3)
         naive = best_of(lambda: naive_scene(model), repeat=1 if frames > 1000 else 3)
-        rows.append((f"scene {frames} frames, vectorised", vec, naive / vec))
-        rows.append((f"scene {frames} frames, naive loop", naive, 1.0))
+        rows.append((f"scene geometry {frames} frames, vectorised", vec, naive / vec))
+        rows.append((f"scene geometry {frames} frames, naive loop", naive, 1.0))
+    from pipeline.scene.stars import load_catalogue, stars_in_view
+
+    t = time.perf_counter()
+    cat = load_catalogue()
+    rows.append(("star catalogue load + k-d tree (once)", time.perf_counter() - t, None))
+    R = np.eye(3)[[1, 2, 0]].T  # boresight +x (RA 0, Dec 0)
+    query = best_of(lambda: stars_in_view(R, 2464, 2054, 66667.0, 1232.0, 1027.0), repeat=20)
+
+    def scan():  # brute force over all stars, for the ratio
+        cam = cat.xyz @ R
+        ok = cam[:, 2] > 0
+        u = 1232.0 + 66667.0 * cam[ok, 0] / cam[ok, 2]
+        v = 1027.0 + 66667.0 * cam[ok, 1] / cam[ok, 2]
+        return np.count_nonzero((u >= 0) & (u < 2464) & (v >= 0) & (v < 2054))
+
+    brute = best_of(scan, repeat=5)
+    rows.append(("one star query (2464x2054, f = 66667 px)", query, brute / query))
+    rows.append(("one brute-force scan of 482k stars", brute, 1.0))
     print(f"{'measurement':<42} {'seconds':>12} {'speed-up':>9}")
     for name, sec, ratio in rows:
         print(f"{name:<42} {sec:12.6f} {'' if ratio is None else f'{ratio:8.1f}x':>9}")

@@ -147,6 +147,7 @@ class Cache:
             entry = self.get(key)
             if entry is not None:
                 keys.update(entry.meta.get("items", {}).values())
+                keys.update(entry.meta.get("refs", {}).values())
         return keys
 
     def keys(self) -> list[str]:
@@ -187,6 +188,7 @@ class EntryWriter:
         self.describe = describe
         self.result: Any = None
         self.items: dict[str, str] = {}
+        self.refs: dict[str, str] = {}
 
     def commit(self, final: Path) -> None:
         """Hash the files, write ``entry.json`` and rename the folder to ``final``."""
@@ -196,7 +198,7 @@ class EntryWriter:
             if p.is_file()
         }
         meta = {**self.describe, "key": self.key, "created": time.time(), "files": files,
-                "result": self.result, "items": self.items}
+                "result": self.result, "items": self.items, "refs": self.refs}
         canonical_json(meta.get("result"))  # results must be JSON-native too
         (self.folder / ENTRY_FILE).write_text(json.dumps(meta, indent=1, sort_keys=True), "utf-8")
         final.parent.mkdir(parents=True, exist_ok=True)

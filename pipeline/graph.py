@@ -60,6 +60,7 @@ class StageContext:
     progress: Progress
     token: CancelToken
     jobs: int = 1
+    refs: dict[str, str] = field(default_factory=dict)
 
     @property
     def model(self):
@@ -239,8 +240,9 @@ def run_stage(stage: Stage, project, cache: Cache, upstream: dict[str, Entry], p
         with cache.writer(record.key, {"stage": stage.name, "version": stage.STAGE_VERSION,
                                        "params": stage.params(project.model),
                                        "upstream": {n: e.key for n, e in upstream.items()}}) as writer:
-            writer.items = {item: e.key for item, e in item_entries.items()}
             writer.result = stage.run(ctx, writer.folder, item_entries)
+            writer.items = {item: e.key for item, e in item_entries.items()}
+            writer.refs = dict(ctx.refs)  # sub-results the stage cached on its own stay referenced for gc
         record.entry = cache.get(record.key)
         record.status = "done"
         if stage.items(ctx) is None:

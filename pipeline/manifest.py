@@ -50,6 +50,7 @@ def seeds(model) -> dict[str, int]:
     """Every seed that drives a random process in the project."""
     return {
         "body.seed": model.body.seed,
+        "pointing.seed": model.pointing.seed,
         "render.seed": model.render.seed,
         "stars.seed": model.stars.seed,
         "sensor.seed": model.sensor.seed,

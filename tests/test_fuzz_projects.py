@@ -1,7 +1,7 @@
 """Property-based test: random mutations of the example projects never reach the user as a traceback.
 
 Each mutated file goes through the real command line (``sispo validate`` and, for a share of the
-cases, ``sispo --batch``); the outcome must be exit 0 or exit 2 with exactly one line on stderr.
+cases of the small project, ``sispo --batch``); the outcome must be exit 0 or exit 2 with exactly one line on stderr.
 """
 
 from __future__ import annotations
@@ -71,7 +71,9 @@ def test_mutated_projects_fail_cleanly(tmp_path_factory, name, choice, value, ke
     if truncate % 4 == 0:
         text = text[: truncate]
     path.write_text(text)
-    argv = ["validate", str(path)] if batch else ["--batch", str(path), "-q", "--cache", str(folder / "c"),
+    shared_cache = tmp_path_factory.getbasetemp() / "fuzz-cache"  # unchanged upstream work is reused
+    run_it = batch == 0 and name == "quick.sispo"  # full runs only of the small project (others: validation)
+    argv = ["validate", str(path)] if not run_it else ["--batch", str(path), "-q", "--cache", str(shared_cache),
                                                     "--stages", "scene"]
     code, err = _run(argv)
     assert "Traceback" not in err

@@ -133,3 +133,16 @@ def test_utc_date_is_converted_not_mixed():
     assert shift_s == pytest.approx(69.184, abs=2e-3)
     moved = np.linalg.norm(utc["body_r_m"][0] - tdb["body_r_m"][0])
     assert moved == pytest.approx(69.184 * np.linalg.norm(tdb["body_v_mps"][0]), rel=1e-3)  # ~1500 km for Didymos
+
+
+def test_one_frame_scenario():
+    table = build_scene(_didymos(**{"sampling.frames": 1}))
+    assert table.arrays["t_s"].tolist() == [0.0]
+    assert table.arrays["distance_m"][0] == pytest.approx(50e3, abs=1e-6)
+    assert table.arrays["exposure_s"][0] == 1e-3
+
+
+def test_hyperbolic_body_orbit_runs():
+    model = _didymos(**{"orbit.e": 1.5, "orbit.a": "-2 au", "sampling.frames": 121})
+    a = build_scene(model).arrays
+    assert np.all(np.isfinite(a["body_r_m"])) and a["distance_m"].min() == pytest.approx(50e3, abs=1e-6)

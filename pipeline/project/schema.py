@@ -153,6 +153,16 @@ class Sampling(Section):
         return self
 
 
+class Pointing(Section):
+    """Camera pointing errors (boresight nominally on the body centre; roll: +x along the relative velocity)."""
+
+    bias_x: Angle = Field("0 arcsec", description="Constant rotation about camera +x (moves the image in y) [rad].")
+    bias_y: Angle = Field("0 arcsec", description="Constant rotation about camera +y (moves the image in x) [rad].")
+    random_sigma: quantity("angle", ge=0) = Field("0 arcsec", description="Per-frame random error, sigma per axis [rad].")
+    jitter_rate: quantity("angular_rate", ge=0) = Field("0 arcsec/s", description="Jitter rate during the exposure [rad/s].")
+    seed: integer(ge=0) = 0
+
+
 class Instrument(Section):
     """Camera and detector geometry."""
 
@@ -257,6 +267,7 @@ class ProjectModel(Section):
     encounter: Encounter
     sampling: Sampling
     instrument: Instrument
+    pointing: Pointing = Pointing()
     render: Render = Render()
     stars: Stars = Stars()
     sensor: Sensor = Sensor()

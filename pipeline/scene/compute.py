@@ -16,16 +16,21 @@ import numpy as np
 from .geometry import (b_plane_direction, body_from_icrf, camera_from_icrf, flyby_relative, phase_angle,
                        radec_to_unit, to_icrf, unit)
 from .orbit import state_from_elements
+from .pointing import apply_errors, pointing_errors
 from .sampling import frame_times
 
 COLUMNS = {
-    "t_s": "time from closest approach [s, TDB]",
+    "t_s": "time from closest approach [s, TDB] (mid-exposure)",
+    "exposure_s": "exposure time of the frame [s]",
     "tdb_jd1, tdb_jd2": "two-part TDB Julian date of the frame",
     "body_r_m, body_v_mps": "body heliocentric position [m] and velocity [m/s], ICRF",
     "sc_r_m, sc_v_mps": "spacecraft heliocentric position and velocity, ICRF",
     "rel_r_m, rel_v_mps": "spacecraft minus body, ICRF (formed in float64 before any float32)",
     "sun_dir": "unit vector body -> Sun, ICRF",
-    "R_cam_from_icrf": "3x3 rotation ICRF -> camera (+z boresight, +x right, +y down)",
+    "R_cam_from_icrf": "3x3 rotation ICRF -> camera (+z boresight, +x right, +y down), pointing errors applied",
+    "R_cam_from_icrf_nominal": "3x3 rotation ICRF -> camera as commanded (boresight exactly on the body centre)",
+    "pointing_error_rad": "error rotation vector in camera axes [rad] (actual = nominal @ Rot(error))",
+    "jitter_rate_radps": "angular rate of the line of sight during the exposure, camera axes [rad/s]",
     "R_body_from_icrf": "3x3 rotation ICRF -> body-fixed",
     "R_cam_from_body": "3x3 rotation body-fixed -> camera",
     "cam_pos_body_m": "camera centre in the body-fixed frame [m]",
@@ -86,7 +91,9 @@ def build_scene(model) -> SceneTable:
     rel_r, rel_v = flyby_relative(t, u, b_dir, enc.distance, enc.speed)
     sun_dir = unit(-body_r)
     distance = np.linalg.norm(rel_r, axis=-1)
-    R_cam = camera_from_icrf(-rel_r, rel_v)
+    R_nominal = camera_from_icrf(-rel_r, rel_v)
+    theta, jitter = pointing_errors(t.size, model.pointing)
+    R_cam = apply_errors(R_nominal, theta)
     epoch_rot = body.rotation_epoch or enc.date
     w = body.prime_meridian + 2.0 * math.pi * (enc.date.seconds_since(epoch_rot) + t) / body.rotation_period
     R_body = body_from_icrf(body.pole_ra, body.pole_dec, w)
@@ -94,10 +101,11 @@ def build_scene(model) -> SceneTable:
     focal_px = inst.focal_length / inst.pixel_pitch
     jd2 = enc.date.jd2 + t / 86400.0
     arrays = {
-        "t_s": t, "tdb_jd1": np.full_like(t, enc.date.jd1), "tdb_jd2": jd2,
+        "t_s": t, "exposure_s": np.full_like(t, smp.exposure), "tdb_jd1": np.full_like(t, enc.date.jd1), "tdb_jd2": jd2,
         "body_r_m": body_r, "body_v_mps": body_v, "sc_r_m": body_r + rel_r, "sc_v_mps": body_v + rel_v,
         "rel_r_m": rel_r, "rel_v_mps": rel_v, "sun_dir": sun_dir,
-        "R_cam_from_icrf": R_cam, "R_body_from_icrf": R_body, "R_cam_from_body": R_cam_body,
+        "R_cam_from_icrf": R_cam, "R_cam_from_icrf_nominal": R_nominal, "pointing_error_rad": theta,
+        "jitter_rate_radps": jitter, "R_body_from_icrf": R_body, "R_cam_from_body": R_cam_body,
         "cam_pos_body_m": np.einsum("nij,nj->ni", R_body, rel_r),
         "sun_dir_body": np.einsum("nij,nj->ni", R_body, sun_dir),
         "distance_m": distance, "phase_rad": phase_angle(sun_dir, unit(rel_r)),

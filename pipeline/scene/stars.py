@@ -137,13 +137,77 @@ def stars_in_view(R_icrf_from_cam, width_px: int, height_px: int, focal_px: floa
     if idx.size == 0:
         empty = np.zeros(0)
         return StarsInView(np.zeros(0, dtype=np.int64), empty, empty, empty, empty)
-    cam = cat.xyz[idx] @ R  # rows: R^T s for each star
-    ahead = cam[:, 2] > 0
-    idx, cam = idx[ahead], cam[ahead]
-    u = cx_px + focal_px * cam[:, 0] / cam[:, 2]
-    v = cy_px + focal_px * cam[:, 1] / cam[:, 2]
-    inside = (u >= 0) & (u < width_px) & (v >= 0) & (v < height_px)
-    idx, u, v = idx[inside], u[inside], v[inside]
+    keep, u, v = project_points(cat.xyz[idx], R, width_px, height_px, focal_px, cx_px, cy_px)
+    idx = idx[keep]
     order = np.argsort(cat.g[idx], kind="stable")
     idx, u, v = idx[order], u[order], v[order]
     return StarsInView(cat.source_id[idx], u, v, cat.g[idx], cat.v[idx])
+
+
+# Slope of the cumulative star counts d log10 N(<m) / dm for 10 < V < 16 (Bahcall & Soneira 1980,
+# ApJS 44, 73; ~0.3-0.4 from the galactic poles to the plane): a single mid value is used.
+FAINT_COUNT_SLOPE = 0.35
+SYNTHETIC_ID_BASE = -(10**15)
+
+
+@dataclass
+class SyntheticStars:
+    """A seeded statistical population fainter than the catalogue, fixed on the sky."""
+
+    source_id: np.ndarray
+    xyz: np.ndarray
+    v_mag: np.ndarray
+
+
+def faint_population(centre: np.ndarray, radius_rad: float, v_max: float, seed: int,
+                     max_stars: int = 2_000_000) -> tuple[SyntheticStars, str]:
+    """Stars between the catalogue limit and ``v_max`` in a spherical cap, scaled to the local density.
+
+    The density of catalogue stars with 9 < G < 10 inside the cap fixes the normalisation, and the
+    counts grow by ``10**(FAINT_COUNT_SLOPE * dm)`` per magnitude beyond it. Returns the stars and a
+    note (including a truncation of the faint end when ``max_stars`` would be exceeded).
+    """
+    cat = load_catalogue()
+    centre = np.asarray(centre, dtype=np.float64) / np.linalg.norm(centre)
+    chord = 2.0 * math.sin(0.5 * min(radius_rad, math.pi))
+    idx = np.asarray(cat.tree.query_ball_point(centre, chord), dtype=np.int64)
+    area_sr = 2.0 * math.pi * (1.0 - math.cos(min(radius_rad, math.pi)))
+    bright = np.count_nonzero((cat.g[idx] > 9.0) & (cat.g[idx] <= 10.0)) if idx.size else 0
+    # N(<m) = N(<10) 10^(s (m - 10)); N(9..10) = N(<10) (1 - 10^-s)
+    n_below_10 = max(bright, 1) / (1.0 - 10.0 ** -FAINT_COUNT_SLOPE)
+    note = ""
+    total = n_below_10 * (10.0 ** (FAINT_COUNT_SLOPE * (v_max - CATALOGUE_LIMIT_G)) - 1.0)
+    if total > max_stars:
+        v_max = CATALOGUE_LIMIT_G + math.log10(max_stars / n_below_10 + 1.0) / FAINT_COUNT_SLOPE
+        total = max_stars
+        note = f"faint population truncated at V = {v_max:.2f} ({max_stars} stars)"
+    rng = np.random.default_rng(seed)
+    n = int(rng.poisson(max(total, 0.0)))
+    # uniform in the cap: cos(angle) uniform in [cos r, 1]
+    cos_t = rng.uniform(math.cos(min(radius_rad, math.pi)), 1.0, n)
+    phi = rng.uniform(0.0, 2.0 * math.pi, n)
+    sin_t = np.sqrt(1.0 - cos_t**2)
+    helper = np.array([1.0, 0.0, 0.0]) if abs(centre[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e1 = np.cross(centre, helper)
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(centre, e1)
+    xyz = cos_t[:, None] * centre + sin_t[:, None] * (np.cos(phi)[:, None] * e1 + np.sin(phi)[:, None] * e2)
+    # magnitudes by inverse transform of the cumulative law between 10 and v_max
+    u = rng.uniform(size=n)
+    v_mag = CATALOGUE_LIMIT_G + np.log10(1.0 + u * (10.0 ** (FAINT_COUNT_SLOPE * (v_max - 10.0)) - 1.0)) / FAINT_COUNT_SLOPE
+    ids = SYNTHETIC_ID_BASE - np.arange(n, dtype=np.int64)
+    density = bright / area_sr * (math.pi / 180) ** 2 if area_sr > 0 else 0.0
+    summary = f"{n} synthetic stars V {CATALOGUE_LIMIT_G:.0f}-{v_max:.2f} ({density:.2f} catalogue stars/deg^2 at G 9-10)"
+    return SyntheticStars(ids, xyz, v_mag), "; ".join(x for x in (summary, note) if x)
+
+
+def project_points(xyz: np.ndarray, R_icrf_from_cam, width_px: int, height_px: int, focal_px: float,
+                   cx_px: float, cy_px: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pinhole projection of unit vectors; returns (indices inside the image, u, v)."""
+    cam = np.asarray(xyz) @ np.asarray(R_icrf_from_cam, dtype=np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = cx_px + focal_px * cam[:, 0] / cam[:, 2]
+        v = cy_px + focal_px * cam[:, 1] / cam[:, 2]
+    inside = (cam[:, 2] > 0) & (u >= 0) & (u < width_px) & (v >= 0) & (v < height_px)
+    idx = np.flatnonzero(inside)
+    return idx, u[idx], v[idx]

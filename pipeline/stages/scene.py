@@ -1,9 +1,17 @@
-"""Scene stage: per-frame fly-by geometry.
+"""Scene stage: per-frame fly-by geometry, truth shape, star field and trajectory export.
 
-Writes ``frames.npz`` (float64 arrays, keys in
-:data:`pipeline.scene.compute.COLUMNS`), ``frames.csv`` (the scalar columns
-with TDB and UTC time stamps) and ``scene.json`` (column documentation and
-encounter facts).
+Files written (documented in ``scene.json``):
+
+* ``frames.npz`` — float64 arrays, keys in :data:`pipeline.scene.compute.COLUMNS`;
+* ``frames.csv`` — scalar columns with TDB Julian date and UTC time stamps;
+* ``truth.ply`` — the truth mesh in the body-fixed frame [m];
+* ``stars.npz`` — per-frame stars in view (frame, source_id, u, v, g, v_mag) when stars are enabled;
+  synthetic faint stars (``stars.faint_population``) have ids below -1e15 and g = NaN;
+* ``trajectory.oem`` — CCSDS OEM 2.0 of the spacecraft (heliocentric ICRF, TDB);
+* ``scene.json`` — column documentation and encounter facts.
+
+The truth shape is cached as its own entry keyed by what it depends on (body parameters, mesh
+level, file content), so an edit of the encounter reuses an expensive procedural mesh.
 """
 
 from __future__ import annotations
@@ -11,29 +19,39 @@ from __future__ import annotations
 import io
 import json
 import math
+import os
+import shutil
 from pathlib import Path
 
-from ..graph import Stage, StageContext, section_params
 from .. import report as rep
+from ..cache import stage_key
+from ..graph import Stage, StageContext, section_params
+from ..fsutil import sha256_file
+
+TRUTH_VERSION = 1
 
 
 class SceneStage(Stage):
-    """Orbit propagation, fly-by geometry, sampling, rotation and pointing."""
+    """Orbit propagation, fly-by geometry, sampling, rotation, pointing, truth shape and stars."""
 
     name = "scene"
     title = "Scene geometry"
-    STAGE_VERSION = 2
+    STAGE_VERSION = 3
     depends_on = ()
 
     def params(self, model) -> dict:
-        """Orbit, encounter, sampling, the body's size and rotation, and the camera geometry."""
+        """Orbit, encounter, sampling, body, pointing, stars and the camera's optics."""
         inst = section_params(model.instrument)
         return {
             "orbit": section_params(model.orbit),
             "encounter": section_params(model.encounter),
             "sampling": section_params(model.sampling),
             "body": section_params(model.body, exclude=("albedo", "albedo_convention", "reflectance", "shape_file")),
-            "instrument": {k: inst[k] for k in ("width", "height", "pixel_pitch", "focal_length")},
+            "pointing": section_params(model.pointing),
+            "stars": section_params(model.stars),
+            "instrument": {k: inst[k] for k in ("width", "height", "pixel_pitch", "focal_length", "aperture",
+                                                "wavelength", "quantum_efficiency")},
+            "psf_diffraction_factor": model.sensor.psf_diffraction_factor,
         }
 
     def input_files(self, project) -> dict[str, Path]:
@@ -43,32 +61,98 @@ class SceneStage(Stage):
         source = shape_source(project.model.body, project.directory)
         return {"shape": source} if source is not None and source.is_file() else {}
 
+    def _truth(self, ctx: StageContext, gsd_m: float, folder: Path) -> dict:
+        """Build (or reuse) the truth mesh and link ``truth.ply`` into ``folder``; returns its facts."""
+        import numpy as np
+
+        from ..scene.shapes import build_truth, shape_source, subdivisions_for, write_ply
+
+        body = ctx.model.body
+        source = shape_source(body, ctx.project.directory)
+        level = subdivisions_for(body.diameter, gsd_m, body.max_faces)[0] if source is None else None
+        params = section_params(body, exclude=("albedo", "albedo_convention", "reflectance", "shape_file",
+                                               "pole_ra", "pole_dec", "prime_meridian", "rotation_period",
+                                               "rotation_epoch"))
+        inputs = {"shape": sha256_file(source)} if source is not None and source.is_file() else {}
+        key = stage_key("truth", TRUTH_VERSION, {"body": params, "level": level}, {}, inputs)
+        entry = ctx.cache.get(key)
+        if entry is None:
+            ctx.progress.message(self.name, "truth shape")
+            truth = build_truth(body, ctx.project.directory, gsd_m)
+            with ctx.cache.writer(key, {"stage": "scene.truth"}) as writer:
+                write_ply(truth, writer.folder / "truth.ply")
+                extent = truth.vertices.max(axis=0) - truth.vertices.min(axis=0)
+                writer.result = {
+                    "truth_vertices": int(len(truth.vertices)), "truth_faces": int(len(truth.faces)),
+                    "truth_extent_m": [float(x) for x in extent],
+                    "truth_max_radius_m": float(np.linalg.norm(truth.vertices, axis=1).max()),
+                    "truth_notes": truth.notes,
+                }
+            entry = ctx.cache.get(key)
+        ctx.refs["truth"] = key
+        try:
+            os.link(entry.file("truth.ply"), folder / "truth.ply")
+        except OSError:
+            shutil.copy2(entry.file("truth.ply"), folder / "truth.ply")
+        return dict(entry.result)
+
+    def _stars(self, ctx: StageContext, arrays, folder: Path) -> dict:
+        """Stars in view per frame (k-d tree cone search) and the limiting magnitude."""
+        import numpy as np
+
+        from ..render.photometry import limiting_magnitude
+        from ..scene.stars import CATALOGUE_LIMIT_G, faint_population, project_points, stars_in_view
+
+        m = ctx.model
+        inst = m.instrument
+        focal_px = inst.focal_length / inst.pixel_pitch
+        view = (inst.width, inst.height, focal_px, inst.width / 2, inst.height / 2)
+        lim = limiting_magnitude(inst, m.sampling.exposure, diffraction_factor=m.sensor.psf_diffraction_factor)
+        facts: dict = {"limiting_magnitude_v": lim}
+        synthetic = None
+        if lim > CATALOGUE_LIMIT_G and m.stars.faint_population:
+            boresights = arrays["R_cam_from_icrf"][:, 2, :]
+            centre = boresights.mean(axis=0)
+            centre /= np.linalg.norm(centre)
+            half_fov = math.atan(math.hypot(inst.width, inst.height) / 2 / focal_px)
+            spread = float(np.arccos(np.clip(boresights @ centre, -1, 1)).max())
+            synthetic, facts["faint_population"] = faint_population(centre, spread + half_fov, lim, m.stars.seed)
+        elif lim > CATALOGUE_LIMIT_G:
+            facts["star_warning"] = (f"limiting magnitude V = {lim:.1f} is fainter than the catalogue limit "
+                                     f"G = {CATALOGUE_LIMIT_G:.0f}: stars between them are missing from the frames "
+                                     "(set stars.faint_population = true for a statistical population)")
+        columns: dict[str, list] = {"frame": [], "source_id": [], "u": [], "v": [], "g": [], "v_mag": []}
+        counts = []
+        for k, R in enumerate(arrays["R_cam_from_icrf"]):
+            ctx.token.check()
+            found = stars_in_view(R.T, *view)
+            parts = [(found.source_id, found.u, found.v, found.g, found.v_mag)]
+            if synthetic is not None:
+                idx, u, v = project_points(synthetic.xyz, R.T, *view)
+                parts.append((synthetic.source_id[idx], u, v, np.full(idx.size, np.nan), synthetic.v_mag[idx]))
+            for sid, u, v, g, vm in parts:
+                columns["frame"].append(np.full(sid.size, k, dtype=np.int32))
+                for name, values in zip(("source_id", "u", "v", "g", "v_mag"), (sid, u, v, g, vm)):
+                    columns[name].append(values)
+            counts.append(sum(p[0].size for p in parts))
+        np.savez(folder / "stars.npz", **{k: np.concatenate(v) for k, v in columns.items()})
+        facts.update({"stars_per_frame_min": int(min(counts)), "stars_per_frame_max": int(max(counts)),
+                      "stars_total": int(sum(counts))})
+        return facts
+
     def run(self, ctx: StageContext, folder: Path, items) -> dict:
         import numpy as np
 
         from ..scene.compute import COLUMNS, build_scene
-        from ..scene.shapes import build_truth, write_ply
+        from ..scene.oem import oem_text
         from ..timescales import astropy_time
 
         table = build_scene(ctx.model)
-        a = table.arrays
+        a, facts = table.arrays, table.facts
         np.savez(folder / "frames.npz", **a)
-        ctx.progress.message(self.name, "truth shape")
-        ctx.token.check()
-        truth = build_truth(ctx.model.body, ctx.project.directory, float(a["gsd_m"].min()))
-        write_ply(truth, folder / "truth.ply")
-        extent = truth.vertices.max(axis=0) - truth.vertices.min(axis=0)
-        table.facts.update({
-            "truth_vertices": int(len(truth.vertices)), "truth_faces": int(len(truth.faces)),
-            "truth_extent_m": [float(x) for x in extent],
-            "truth_max_radius_m": float(np.linalg.norm(truth.vertices, axis=1).max()),
-            "truth_notes": truth.notes,
-        })
-        if table.facts["truth_max_radius_m"] >= ctx.model.encounter.distance:
-            table.facts["warnings"].append("closest approach is within the body's largest radius: the spacecraft "
-                                           "may pass through the surface")
         time_cls = astropy_time()
-        utc = time_cls(a["tdb_jd1"], a["tdb_jd2"], format="jd", scale="tdb").utc.isot
+        t = time_cls(a["tdb_jd1"], a["tdb_jd2"], format="jd", scale="tdb", precision=6)
+        utc = t.utc.isot
         buffer = io.StringIO()
         buffer.write("frame,t_s,tdb_jd,utc,distance_m,phase_deg,apparent_diameter_px,gsd_m\n")
         for i in range(a["t_s"].size):
@@ -76,8 +160,20 @@ class SceneStage(Stage):
                          f"{a['distance_m'][i]!r},{math.degrees(a['phase_rad'][i])!r},"
                          f"{a['apparent_diameter_px'][i]!r},{a['gsd_m'][i]!r}\n")
         (folder / "frames.csv").write_text(buffer.getvalue())
-        (folder / "scene.json").write_text(json.dumps({"columns": COLUMNS, "facts": table.facts}, indent=1))
-        return table.facts
+        (folder / "trajectory.oem").write_text(oem_text(ctx.model.project.name or "spacecraft", list(t.isot),
+                                                        a["sc_r_m"], a["sc_v_mps"]))
+        ctx.token.check()
+        facts.update(self._truth(ctx, float(a["gsd_m"].min()), folder))
+        if facts["truth_max_radius_m"] >= ctx.model.encounter.distance:
+            facts["warnings"].append("closest approach is within the body's largest radius: the spacecraft "
+                                     "may pass through the surface")
+        if ctx.model.stars.enabled:
+            ctx.progress.message(self.name, "stars")
+            facts.update(self._stars(ctx, a, folder))
+            if "star_warning" in facts:
+                facts["warnings"].append(facts.pop("star_warning"))
+        (folder / "scene.json").write_text(json.dumps({"columns": COLUMNS, "facts": facts}, indent=1))
+        return facts
 
     def report(self, ctx: StageContext, entry) -> list[tuple[str, str]]:
         import numpy as np
@@ -100,9 +196,14 @@ class SceneStage(Stage):
                 ["heliocentric distance", f"{facts['heliocentric_distance_au']:.6f} au"],
                 ["phase angle at CA", f"{facts['phase_at_ca_deg']:.3f} deg"],
                 ["apparent diameter", f"{facts['min_apparent_diameter_px']:.1f} - {facts['max_apparent_diameter_px']:.1f} px"],
-                ["frames filling the image / sub-pixel", f"{facts['body_fills_frame_frames']} / {facts['sub_pixel_frames']}"]]
-        rows += [["truth mesh", f"{facts['truth_faces']} faces, extent "
-                  + " x ".join(f"{x:.0f}" for x in facts["truth_extent_m"]) + " m (truth.ply)"]]
+                ["frames filling the image / sub-pixel", f"{facts['body_fills_frame_frames']} / {facts['sub_pixel_frames']}"],
+                ["truth mesh", f"{facts['truth_faces']} faces, extent "
+                 + " x ".join(f"{x:.0f}" for x in facts["truth_extent_m"]) + " m (truth.ply)"]]
+        if "limiting_magnitude_v" in facts:
+            rows.append(["stars", f"{facts['stars_per_frame_min']} - {facts['stars_per_frame_max']} per frame; "
+                         f"limiting magnitude V = {facts['limiting_magnitude_v']:.2f}"])
+        if "faint_population" in facts:
+            rows.append(["faint stars", facts["faint_population"]])
         rows += [["truth note", n] for n in facts.get("truth_notes", [])]
         rows += [["warning", w] for w in facts.get("warnings", [])]
         return [(self.title, rep.table(["quantity", "value"], rows) + rep.img_tag(rep.figure_png(fig), "geometry"))]

@@ -1,0 +1,1 @@
+"""Rendering and radiometry. ``bpy`` is imported only inside the render worker process."""
