@@ -113,6 +113,27 @@ class Cache:
     def __contains__(self, key: str) -> bool:
         return self.get(key) is not None
 
+    def new_folder(self, hint: str = "entry") -> Path:
+        """A fresh temporary folder on the cache's filesystem (for results not yet committed)."""
+        folder = self.tmp / f"{hint[:16]}-{uuid.uuid4().hex[:8]}"
+        folder.mkdir(parents=True)
+        return folder
+
+    def commit_folder(self, key: str, folder: Path, describe: dict | None = None, result: Any = None,
+                      items: dict[str, str] | None = None, refs: dict[str, str] | None = None) -> Entry:
+        """Turn a finished temporary folder into the immutable entry ``key`` (one rename).
+
+        If another writer committed ``key`` first, its entry is kept and ``folder`` is deleted.
+        """
+        writer = EntryWriter(key, folder, describe or {})
+        writer.result, writer.items, writer.refs = result, items or {}, refs or {}
+        try:
+            writer.commit(self._path(key))
+        finally:
+            if folder.exists():
+                shutil.rmtree(folder, ignore_errors=True)
+        return self.get(key)
+
     @contextmanager
     def writer(self, key: str, describe: dict | None = None) -> Iterator["EntryWriter"]:
         """Write a new entry: yields a writer whose ``folder`` receives the files.
@@ -120,8 +141,7 @@ class Cache:
         On normal exit the folder gets ``entry.json`` and is renamed into
         place; on an exception it is deleted and nothing is committed.
         """
-        folder = self.tmp / f"{key[:16]}-{uuid.uuid4().hex[:8]}"
-        folder.mkdir(parents=True)
+        folder = self.new_folder(key)
         writer = EntryWriter(key, folder, describe or {})
         try:
             yield writer

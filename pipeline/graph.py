@@ -11,6 +11,7 @@ soon as it is done, so a killed run resumes with the finished items reused.
 from __future__ import annotations
 
 import logging
+import shutil
 import time
 import traceback
 from concurrent.futures import ThreadPoolExecutor
@@ -96,6 +97,31 @@ class Stage:
     def run_item(self, ctx: StageContext, item: str, folder: Path) -> Any:
         """Compute one item into ``folder``; return a JSON-native result."""
         raise NotImplementedError
+
+    def chunk_size(self, ctx: StageContext) -> int:
+        """How many items one :meth:`run_chunk` call takes (e.g. frames per render worker)."""
+        return 1
+
+    def run_chunk(self, ctx: StageContext, items: list[str], commit, fail) -> None:
+        """Compute several items; call ``commit(item, folder, result)`` as each finishes.
+
+        ``folder`` is a temporary folder from ``ctx.cache.new_folder()`` holding the item's files;
+        ``fail(item, message)`` records an item that could not be computed while the others go on.
+        The default runs :meth:`run_item` for each item.
+        """
+        for item in items:
+            ctx.token.check()
+            folder = ctx.cache.new_folder(item)
+            try:
+                result = self.run_item(ctx, item, folder)
+            except Cancelled:
+                raise
+            except Exception as exc:  # one item failing must not lose the others
+                log.debug("item %s of %s failed", item, self.name, exc_info=True)
+                shutil.rmtree(folder, ignore_errors=True)
+                fail(item, f"{type(exc).__name__}: {exc}")
+                continue
+            commit(item, folder, result)
 
     def run(self, ctx: StageContext, folder: Path, items: dict[str, Entry]) -> Any:
         """Compute (or combine items) into ``folder``; return a JSON-native result."""
@@ -185,29 +211,37 @@ def _run_items(stage: Stage, ctx: StageContext, record: StageRecord, force: bool
             todo.append(item)
     failures: dict[str, str] = {}
 
-    def _one(item: str) -> None:
-        ctx.token.check()
+    def commit(item: str, folder: Path, result: Any) -> None:
         key = item_key(ctx.key, item)
-        try:
-            with ctx.cache.writer(key, {"stage": stage.name, "item": item, "parent": ctx.key}) as writer:
-                writer.result = stage.run_item(ctx, item, writer.folder)
-        except Cancelled:
-            raise
-        except Exception as exc:  # one item failing must not lose the others
-            failures[item] = f"{type(exc).__name__}: {exc}"
-            log.debug("item %s of %s failed", item, stage.name, exc_info=True)
-            ctx.progress.advance(stage.name, failed=True, message=f"{item} failed")
-            return
-        done[item] = ctx.cache.get(key)
+        done[item] = ctx.cache.commit_folder(key, folder, {"stage": stage.name, "item": item, "parent": ctx.key},
+                                             result)
         ctx.progress.advance(stage.name)
 
-    if ctx.jobs > 1 and len(todo) > 1:
+    def fail(item: str, message: str) -> None:
+        failures[item] = message
+        ctx.progress.advance(stage.name, failed=True, message=f"{item} failed")
+
+    def _chunk(chunk: list[str]) -> None:
+        ctx.token.check()
+        try:
+            stage.run_chunk(ctx, chunk, commit, fail)
+        except Cancelled:
+            raise
+        except Exception as exc:  # a broken chunk fails its unfinished items, not the run
+            log.debug("chunk of %s failed", stage.name, exc_info=True)
+            for item in chunk:
+                if item not in done and item not in failures:
+                    fail(item, f"{type(exc).__name__}: {exc}")
+
+    size = max(1, stage.chunk_size(ctx))
+    chunks = [todo[i:i + size] for i in range(0, len(todo), size)]
+    if ctx.jobs > 1 and len(chunks) > 1:
         with ThreadPoolExecutor(max_workers=ctx.jobs) as pool:
-            for future in [pool.submit(_one, item) for item in todo]:
+            for future in [pool.submit(_chunk, chunk) for chunk in chunks]:
                 future.result()
     else:
-        for item in todo:
-            _one(item)
+        for chunk in chunks:
+            _chunk(chunk)
     record.items_failed = len(failures)
     if failures:
         first = next(iter(failures.items()))

@@ -29,7 +29,7 @@ def test_quick_example_end_to_end_and_rerun_from_cache(tmp_path):
     assert (out / ".sispo-results").exists()
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["status"] == "ok" and manifest["project"]["hash"]
-    assert {s["name"] for s in manifest["stages"]} == {"scene"}
+    assert {s["name"] for s in manifest["stages"]} == {"scene", "render"}
     assert manifest["packages"]["numpy"] == "1.26.4" and manifest["host"]["cpus"] >= 1
     assert manifest["seeds"]["body.seed"] == 7
     summary = json.loads((out / "summary.json").read_text())

@@ -68,8 +68,12 @@ class Body(Section):
     max_faces: integer(ge=80, le=50_000_000) = Field(
         1_310_720, description="Memory cap on procedural faces; facets otherwise <= 0.5 px at closest approach.")
     albedo: number(gt=0, le=1) = Field(0.15, description="Albedo (see albedo_convention).")
-    albedo_convention: Literal["geometric", "lambert"] = "geometric"
-    reflectance: Literal["lambert", "lommel_seeliger", "oren_nayar"] = "lommel_seeliger"
+    albedo_convention: Literal["geometric", "lambert"] = Field(
+        "geometric", description="'geometric': albedo is the geometric albedo p; 'lambert': the law's own parameter.")
+    reflectance: Literal["lambert", "lommel_seeliger", "oren_nayar"] = Field(
+        "lommel_seeliger", description="Reflectance law (Lommel-Seeliger is standard for dark asteroids).")
+    roughness: number(ge=0, le=1) = Field(0.5, description="Oren-Nayar roughness (used with reflectance = 'oren_nayar').")
+    albedo_variation: number(ge=0, le=0.9) = Field(0.1, description="Relative amplitude of the seeded albedo texture.")
     pole_ra: Angle = Field("0 deg", description="Right ascension of the spin pole, ICRF [rad].")
     pole_dec: Latitude = Field("90 deg", description="Declination of the spin pole, ICRF [rad].")
     prime_meridian: Angle = Field("0 deg", description="Prime-meridian angle W0 at rotation_epoch [rad].")
@@ -182,12 +186,16 @@ class Render(Section):
     engine: Literal["cycles", "quicklook"] = "cycles"
     samples: Union[Literal["auto"], integer(ge=1, le=1_000_000)] = "auto"
     noise_fraction: number(gt=0, le=1) = Field(0.33, description="Render noise / shot noise for samples='auto'.")
-    max_bounces: integer(ge=0, le=64) = 2
+    adaptive_threshold: number(ge=0, le=1) = Field(0.0, description="Cycles adaptive sampling noise threshold (0: off).")
+    max_bounces: integer(ge=0, le=64) = Field(2, description="Light bounces (airless body: direct light dominates).")
     device: Literal["AUTO", "CPU", "GPU"] = Field("AUTO", json_schema_extra={"affects_output": False})
     denoise: bool = False
     crop_margin: integer(ge=0, le=4096) = Field(16, description="Margin around the body's box [px].")
     seed: integer(ge=0) = 0
-    chunk_size: integer(ge=1, le=10_000) = Field(8, json_schema_extra={"affects_output": False})
+    chunk_size: integer(ge=1, le=10_000) = Field(8, description="Frames per render worker.",
+                                                json_schema_extra={"affects_output": False})
+    frame_timeout: quantity("time", gt=0) = Field("600 s", description="A worker silent this long per frame is killed.",
+                                                   json_schema_extra={"affects_output": False})
 
 
 class Stars(Section):

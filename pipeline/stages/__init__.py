@@ -15,9 +15,10 @@ PLANNED = ("scene", "render", "compose", "compress", "reconstruct", "evaluate")
 
 def available_stages() -> list[Stage]:
     """Instances of the implemented stages, in pipeline order."""
+    from .render import RenderStage
     from .scene import SceneStage
 
-    return [SceneStage()]
+    return [SceneStage(), RenderStage()]
 
 
 def default_graph() -> Graph:

@@ -1,0 +1,71 @@
+"""Frame images: EXR reading with the crop window placed, stretches and report strips (no GUI)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def read_exr_layer(path, layer: str = "ViewLayer.Combined") -> np.ndarray:
+    """Pixels of one layer of a (multilayer) EXR file as float32 (H, W, C)."""
+    import OpenEXR
+
+    channels = OpenEXR.File(str(path)).channels()
+    if layer in channels:
+        return np.asarray(channels[layer].pixels, dtype=np.float32)
+    for name, channel in channels.items():
+        if name.endswith(layer.split(".")[-1]):
+            return np.asarray(channel.pixels, dtype=np.float32)
+    raise KeyError(f"{path}: no layer {layer!r} (has {', '.join(channels)})")
+
+
+def write_exr(path, channels: dict[str, np.ndarray]) -> None:
+    """Write float32 channels (each (H, W)) to a ZIP-compressed scanline EXR."""
+    import OpenEXR
+
+    data = {name: np.ascontiguousarray(a, dtype=np.float32) for name, a in channels.items()}
+    OpenEXR.File({"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}, data).write(str(path))
+
+
+def full_frame(entry, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
+    """Radiance per unit irradiance and alpha of a rendered frame item, placed in the full frame."""
+    radiance = np.zeros((height, width), dtype=np.float32)
+    alpha = np.zeros((height, width), dtype=np.float32)
+    result = entry.result
+    if result.get("empty") or result.get("zoom"):
+        return radiance, alpha
+    px = read_exr_layer(entry.file("frame.exr"))
+    x0, y0 = (result["crop"][0], result["crop"][1]) if result.get("crop") else (0, 0)
+    h, w = px.shape[:2]
+    radiance[y0:y0 + h, x0:x0 + w] = px[..., 0]
+    alpha[y0:y0 + h, x0:x0 + w] = px[..., 3]
+    return radiance, alpha
+
+
+def asinh_stretch(image: np.ndarray, soft: float = 0.02) -> np.ndarray:
+    """Display stretch to [0, 1]: asinh(x / (soft * max)) normalised (keeps faint limbs and stars visible)."""
+    peak = float(np.max(image)) if image.size else 0.0
+    if peak <= 0:
+        return np.zeros_like(image, dtype=np.float32)
+    scale = soft * peak
+    return (np.arcsinh(image / scale) / np.arcsinh(peak / scale)).astype(np.float32)
+
+
+def frame_strip(cache, entry, instrument, count: int = 8) -> bytes | None:
+    """PNG of up to ``count`` evenly spaced rendered frames (asinh stretch, common scale)."""
+    from .. import report as rep
+
+    items = entry.meta.get("items", {})
+    names = sorted(items)
+    if not names:
+        return None
+    pick = [names[round(i)] for i in np.linspace(0, len(names) - 1, min(count, len(names)))]
+    frames = [full_frame(cache.get(items[n]), instrument.width, instrument.height)[0] for n in pick]
+    lit = np.concatenate([f[f > 0] for f in frames] + [np.zeros(1)])
+    scale = float(np.percentile(lit, 99.5)) or 1.0  # common scale, robust to a few bright pixels
+    fig = rep.new_figure(1.6 * len(frames), 1.6 * instrument.height / instrument.width + 0.4)
+    for k, (name, image) in enumerate(zip(pick, frames), start=1):
+        ax = fig.add_subplot(1, len(frames), k)
+        ax.imshow(np.clip(image / scale, 0, 1) ** (1 / 2.2), cmap="gray", vmin=0, vmax=1)
+        ax.set_title(name, fontsize=7)
+        ax.axis("off")
+    return rep.figure_png(fig)

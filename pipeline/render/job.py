@@ -1,0 +1,115 @@
+"""Render jobs: what a Cycles worker needs, built from the scene stage's output (no bpy here).
+
+* Albedo conventions: with ``albedo_convention = "geometric"`` the project's albedo is the geometric
+  albedo p and is converted to each model's parameter: Lambert rho = 3p/2, Lommel-Seeliger single
+  scattering albedo w = 8p (a Lommel-Seeliger sphere has p = w/8), Oren-Nayar rho = 3p/2 (exact at
+  roughness 0, an approximation above). With ``"lambert"`` the value is the model's own parameter.
+* Render region: the body's projected box (from the convex hull of the truth mesh, exact for a
+  pinhole camera outside the hull) plus ``render.crop_margin`` pixels.
+* Sub-pixel bodies (below :data:`SUBPIXEL_PX` across): the frame is rendered through a zoomed camera
+  on the nominal boresight so that the body spans about :data:`ZOOM_TARGET_PX` pixels; the compose
+  stage deposits the integrated flux through the PSF at the body's true sub-pixel position.
+* Samples from physics (``render.samples = "auto"``): render noise at 1 sample per pixel is about
+  :data:`RENDER_NOISE_1SPP` of the signal (measured on this renderer: 8.5 % RMS vs 256 spp), falling as
+  1/sqrt(N); shot noise at the brightest expected signal (I/F = p) is 1/sqrt(e-). The sample count is
+  the smallest N with render noise <= ``render.noise_fraction`` x shot noise.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+SUN_RADIUS_M = 6.957e8  # IAU 2015 Resolution B3 nominal solar radius
+RENDER_NOISE_1SPP = 0.085
+SUBPIXEL_PX = 4.0
+ZOOM_TARGET_PX = 24.0
+ZOOM_SIZE_PX = 48
+MAX_AUTO_SAMPLES = 4096
+
+
+def model_albedo(body) -> float:
+    """The reflectance parameter of the chosen model (see module notes)."""
+    if body.albedo_convention == "lambert":
+        return body.albedo
+    return 8.0 * body.albedo if body.reflectance == "lommel_seeliger" else 1.5 * body.albedo
+
+
+def expected_peak_electrons(model, sun_distance_m: float) -> float:
+    """Electrons in a pixel of radiance factor I/F = p (the brightest a lit pixel typically is)."""
+    from .photometry import pixel_reference_flux
+
+    inst = model.instrument
+    return pixel_reference_flux(sun_distance_m, inst) * inst.quantum_efficiency * model.sampling.exposure * model.body.albedo
+
+
+def auto_samples(model, sun_distance_m: float) -> tuple[int, str]:
+    """Samples per pixel keeping render noise below ``noise_fraction`` of the shot noise; and why."""
+    electrons = expected_peak_electrons(model, sun_distance_m)
+    fraction = model.render.noise_fraction
+    n = math.ceil(RENDER_NOISE_1SPP**2 * electrons / fraction**2)
+    n = int(min(max(n, 1), MAX_AUTO_SAMPLES))
+    shot = 1.0 / math.sqrt(max(electrons, 1e-30))
+    why = (f"{n} spp: peak signal {electrons:.0f} e- gives {100 * shot:.2f} % shot noise; render noise "
+           f"{100 * RENDER_NOISE_1SPP:.1f} %/sqrt(N) kept below {fraction:g} of it")
+    if n == MAX_AUTO_SAMPLES:
+        why += f" (capped at {MAX_AUTO_SAMPLES})"
+    return n, why
+
+
+def frame_seed(seed: int, index: int) -> int:
+    """Deterministic per-frame Cycles seed."""
+    return int((seed * 1_000_003 + index * 7919) % 2_147_483_647)
+
+
+def projected_box(points_body: np.ndarray, cam_pos: np.ndarray, R_cam_from_body: np.ndarray, focal_px: float,
+                  cx: float, cy: float) -> tuple[float, float, float, float] | None:
+    """Pixel box (u0, v0, u1, v1) of points seen by a pinhole camera; None if any point is behind it."""
+    cam = (points_body - cam_pos) @ R_cam_from_body.T
+    if np.any(cam[:, 2] <= 0):
+        return None
+    u = cx + focal_px * cam[:, 0] / cam[:, 2]
+    v = cy + focal_px * cam[:, 1] / cam[:, 2]
+    return float(u.min()), float(v.min()), float(u.max()), float(v.max())
+
+
+def crop_window(box, margin: int, width: int, height: int) -> tuple[int, int, int, int] | None | str:
+    """Integer render region (x0, y0, x1, y1) around ``box``; None = full frame; 'empty' = not in view."""
+    if box is None:
+        return None
+    u0, v0, u1, v1 = box
+    x0, y0 = max(0, math.floor(u0) - margin), max(0, math.floor(v0) - margin)
+    x1, y1 = min(width, math.ceil(u1) + margin), min(height, math.ceil(v1) + margin)
+    if x1 <= x0 or y1 <= y0:
+        return "empty"
+    if (x1 - x0) * (y1 - y0) >= width * height:
+        return None
+    return int(x0), int(y0), int(x1), int(y1)
+
+
+def frame_specs(model, arrays: dict, hull_body_m: np.ndarray, samples: int) -> list[dict]:
+    """Per-frame worker specs (pose, Sun, crop or zoom, seed) from the scene arrays."""
+    inst, r = model.instrument, model.render
+    focal_px = inst.focal_length / inst.pixel_pitch
+    cx, cy = inst.width / 2.0, inst.height / 2.0
+    specs = []
+    for k in range(arrays["t_s"].size):
+        R_cb = arrays["R_cam_from_body"][k]
+        pos = arrays["cam_pos_body_m"][k]
+        d_sun = float(np.linalg.norm(arrays["body_r_m"][k]))
+        spec = {"id": f"f{k:04d}", "index": k, "cam_pos_m": pos.tolist(), "R_body_from_cam": R_cb.T.tolist(),
+                "sun_dir": arrays["sun_dir_body"][k].tolist(), "sun_angle_rad": 2.0 * math.asin(SUN_RADIUS_M / d_sun),
+                "seed": frame_seed(r.seed, k), "samples": samples}
+        if arrays["apparent_diameter_px"][k] < SUBPIXEL_PX:
+            # zoomed render on the nominal boresight; the compose stage places the flux
+            R_nom = arrays["R_cam_from_icrf_nominal"][k] @ arrays["R_body_from_icrf"][k].T
+            zoom = ZOOM_TARGET_PX / max(arrays["apparent_diameter_px"][k], 1e-6)
+            spec.update(R_body_from_cam=R_nom.T.tolist(), zoom=zoom, crop=None)
+            cam = -pos @ R_cb.T  # body centre in the actual camera
+            spec["body_centre_px"] = [cx + focal_px * cam[0] / cam[2], cy + focal_px * cam[1] / cam[2]]
+        else:
+            box = projected_box(hull_body_m, pos, R_cb, focal_px, cx, cy)
+            spec["crop"] = crop_window(box, r.crop_margin, inst.width, inst.height)
+        specs.append(spec)
+    return specs
