@@ -254,7 +254,8 @@ class Output(Section):
 
     dir: str = cosmetic("results", "Results folder, relative to the project file.")
     allow_outside: bool = cosmetic(False, "Allow 'dir' outside the project folder.")
-    previews: bool = True
+    previews: bool = Field(True, description="Write 8-bit preview images beside the science frames.")
+    infobox: bool = Field(False, description="Print date and distance on previews (never on science frames).")
     report: bool = cosmetic(True, "Write report.html.")
 
 

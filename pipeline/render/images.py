@@ -50,22 +50,34 @@ def asinh_stretch(image: np.ndarray, soft: float = 0.02) -> np.ndarray:
     return (np.arcsinh(image / scale) / np.arcsinh(peak / scale)).astype(np.float32)
 
 
-def frame_strip(cache, entry, instrument, count: int = 8) -> bytes | None:
-    """PNG of up to ``count`` evenly spaced rendered frames (asinh stretch, common scale)."""
-    from .. import report as rep
-
+def pick_items(entry, count: int = 8) -> list[tuple[str, str]]:
+    """Up to ``count`` evenly spaced (item name, key) pairs of a stage entry."""
     items = entry.meta.get("items", {})
     names = sorted(items)
     if not names:
-        return None
-    pick = [names[round(i)] for i in np.linspace(0, len(names) - 1, min(count, len(names)))]
-    frames = [full_frame(cache.get(items[n]), instrument.width, instrument.height)[0] for n in pick]
-    lit = np.concatenate([f[f > 0] for f in frames] + [np.zeros(1)])
-    scale = float(np.percentile(lit, 99.5)) or 1.0  # common scale, robust to a few bright pixels
-    fig = rep.new_figure(1.6 * len(frames), 1.6 * instrument.height / instrument.width + 0.4)
-    for k, (name, image) in enumerate(zip(pick, frames), start=1):
-        ax = fig.add_subplot(1, len(frames), k)
+        return []
+    return [(names[round(i)], items[names[round(i)]]) for i in np.linspace(0, len(names) - 1, min(count, len(names)))]
+
+
+def strip_png(images: list[np.ndarray], names: list[str], aspect: float) -> bytes:
+    """PNG of images side by side on a common, outlier-robust scale (gamma 2.2)."""
+    from .. import report as rep
+
+    lit = np.concatenate([im[im > 0].ravel() for im in images] + [np.zeros(1)])
+    scale = float(np.percentile(lit, 99.5)) or 1.0
+    fig = rep.new_figure(1.6 * len(images), 1.6 * aspect + 0.4)
+    for k, (name, image) in enumerate(zip(names, images), start=1):
+        ax = fig.add_subplot(1, len(images), k)
         ax.imshow(np.clip(image / scale, 0, 1) ** (1 / 2.2), cmap="gray", vmin=0, vmax=1)
         ax.set_title(name, fontsize=7)
         ax.axis("off")
     return rep.figure_png(fig)
+
+
+def frame_strip(cache, entry, instrument, count: int = 8) -> bytes | None:
+    """PNG of up to ``count`` evenly spaced rendered frames."""
+    picked = pick_items(entry, count)
+    if not picked:
+        return None
+    frames = [full_frame(cache.get(key), instrument.width, instrument.height)[0] for _, key in picked]
+    return strip_png(frames, [n for n, _ in picked], instrument.height / instrument.width)

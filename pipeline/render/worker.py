@@ -88,10 +88,17 @@ def _material(bpy, spec: dict):
         mu.operation = "DOT_PRODUCT"
         links.new(geom.outputs["Normal"], mu.inputs[0])
         links.new(geom.outputs["Incoming"], mu.inputs[1])
+        clamped = []
+        for cosine in (mu0, mu):  # facets seen or lit from behind contribute 0, never a tiny denominator
+            positive = nodes.new("ShaderNodeMath")
+            positive.operation = "MAXIMUM"
+            positive.inputs[1].default_value = 0.0
+            links.new(cosine.outputs["Value"], positive.inputs[0])
+            clamped.append(positive)
         total = nodes.new("ShaderNodeMath")
         total.operation = "ADD"
-        links.new(mu0.outputs["Value"], total.inputs[0])
-        links.new(mu.outputs["Value"], total.inputs[1])
+        links.new(clamped[0].outputs[0], total.inputs[0])
+        links.new(clamped[1].outputs[0], total.inputs[1])
         safe = nodes.new("ShaderNodeMath")
         safe.operation = "MAXIMUM"
         safe.inputs[1].default_value = 1e-3

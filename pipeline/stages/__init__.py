@@ -15,10 +15,11 @@ PLANNED = ("scene", "render", "compose", "compress", "reconstruct", "evaluate")
 
 def available_stages() -> list[Stage]:
     """Instances of the implemented stages, in pipeline order."""
+    from .compose import ComposeStage
     from .render import RenderStage
     from .scene import SceneStage
 
-    return [SceneStage(), RenderStage()]
+    return [SceneStage(), RenderStage(), ComposeStage()]
 
 
 def default_graph() -> Graph:

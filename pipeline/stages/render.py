@@ -44,7 +44,7 @@ class RenderStage(Stage):
 
     name = "render"
     title = "Render (Cycles)"
-    STAGE_VERSION = 1
+    STAGE_VERSION = 2
     depends_on = ("scene",)
 
     def __init__(self):

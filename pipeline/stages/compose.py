@@ -1,0 +1,144 @@
+"""Compose stage: the calibrated sensor model applied to each rendered frame (see :mod:`pipeline.render.sensor`).
+
+Per frame (one cache item each): ``science.png`` (16-bit PNG, 8-bit when ``bit_depth <= 8``; raw ADU),
+``expected_e.exr`` (noise-free expected electrons, float32, channel ``Y``) and, when
+``output.previews``, ``preview.png`` (8-bit asinh stretch; the optional info box only goes here).
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from pathlib import Path
+
+from .. import report as rep
+from ..graph import Stage, StageContext, section_params
+
+
+class ComposeStage(Stage):
+    """Photons -> electrons -> ADU, stars, PSF, smear and noise."""
+
+    name = "compose"
+    title = "Compose (sensor model)"
+    STAGE_VERSION = 1
+    depends_on = ("scene", "render")
+
+    def __init__(self):
+        self._cache: dict[str, dict] = {}
+        self._lock = threading.Lock()
+
+    def params(self, model) -> dict:
+        inst = section_params(model.instrument)
+        return {"sensor": section_params(model.sensor), "instrument": inst, "exposure": model.sampling.exposure,
+                "previews": model.output.previews, "infobox": model.output.infobox}
+
+    def items(self, ctx: StageContext) -> list[str]:
+        return [f"f{k:04d}" for k in range(ctx.model.sampling.frames)]
+
+    def _inputs(self, ctx: StageContext) -> dict:
+        with self._lock:
+            if ctx.key not in self._cache:
+                import numpy as np
+
+                scene = ctx.upstream["scene"]
+                arrays = dict(np.load(scene.file("frames.npz")))
+                stars = dict(np.load(scene.file("stars.npz"))) if scene.file("stars.npz").exists() else None
+                self._cache[ctx.key] = {"arrays": arrays, "stars": stars}
+            return self._cache[ctx.key]
+
+    def run_item(self, ctx: StageContext, item: str, folder: Path) -> dict:
+        import cv2
+        import numpy as np
+
+        from ..render.images import full_frame, read_exr_layer, write_exr
+        from ..render.photometry import aperture_area, pixel_reference_flux, psf_sigma_px, star_photon_flux
+        from ..render.sensor import (convolve, deposit_points, digitise, noisy_electrons, psf_kernel,
+                                     smear_kernel)
+
+        m, k = ctx.model, int(item[1:])
+        inst, sensor = m.instrument, m.sensor
+        data = self._inputs(ctx)
+        a = data["arrays"]
+        render_entry = ctx.cache.get(ctx.upstream["render"].meta["items"][item])
+        radiance, alpha = full_frame(render_entry, inst.width, inst.height)
+        rate_per_l = math.pi * pixel_reference_flux(float(np.linalg.norm(a["body_r_m"][k])), inst) * inst.quantum_efficiency
+        body_rate = radiance.astype(np.float64) * rate_per_l  # e-/s per pixel
+        exposure = m.sampling.exposure
+        if sensor.exposure_mode == "auto":
+            peak = float(body_rate.max())
+            exposure = 0.8 * sensor.full_well / peak if peak > 0 else exposure
+        sigma = psf_sigma_px(inst, sensor.psf_diffraction_factor) if sensor.psf == "gaussian" else 1e-6
+        expected = convolve(body_rate * exposure, psf_kernel(sigma)) if sensor.psf == "gaussian" else body_rate * exposure
+        result: dict = {"exposure_s": exposure}
+        zoom = render_entry.result.get("zoom")
+        if zoom:  # sub-pixel body: integrated flux deposited at its sub-pixel position
+            px = read_exr_layer(render_entry.file("frame.exr"))[..., 0].astype(np.float64)
+            total = px.sum()
+            if total > 0:
+                size = px.shape[0]
+                ys, xs = np.mgrid[0:size, 0:size] + 0.5
+                du, dv = (px * xs).sum() / total - size / 2, (px * ys).sum() / total - size / 2
+                cu, cv = render_entry.result["body_centre_px"]
+                flux = total * rate_per_l * exposure / zoom**2
+                deposit_points(expected, np.array([cu + du / zoom]), np.array([cv + dv / zoom]), np.array([flux]), sigma)
+                result["subpixel_flux_e"] = float(flux)
+        stars = data["stars"]
+        if stars is not None and m.stars.enabled:
+            sel = stars["frame"] == k
+            u, v, vmag = stars["u"][sel], stars["v"][sel], stars["v_mag"][sel]
+            hidden = alpha[np.clip(v.astype(int), 0, inst.height - 1), np.clip(u.astype(int), 0, inst.width - 1)] > 0.5
+            e_star = star_photon_flux(vmag) * aperture_area(inst) * inst.quantum_efficiency * exposure
+            deposit_points(expected, u[~hidden], v[~hidden], e_star[~hidden], sigma)
+            result.update(stars_drawn=int((~hidden).sum()), stars_hidden=int(hidden.sum()))
+        smear = smear_kernel(a["jitter_rate_radps"][k], exposure, inst.focal_length / inst.pixel_pitch)
+        if smear is not None:
+            expected = convolve(expected, smear)
+            result["smear_px"] = float(np.hypot(*a["jitter_rate_radps"][k][:2]) * exposure * inst.focal_length / inst.pixel_pitch)
+        rng = np.random.default_rng((sensor.seed, k))
+        noisy = noisy_electrons(expected, sensor, exposure, rng)
+        adu = digitise(noisy, sensor, inst.bit_depth)
+        cv2.imwrite(str(folder / "science.png"), adu)
+        write_exr(folder / "expected_e.exr", {"Y": expected.astype(np.float32)})
+        if m.output.previews:
+            cv2.imwrite(str(folder / "preview.png"), _preview(noisy, m, a, k))
+        result.update(sum_expected_e=float(expected.sum()), peak_expected_e=float(expected.max()),
+                      saturated_px=int((noisy >= sensor.full_well).sum()), max_adu=int(adu.max()))
+        return result
+
+    def run(self, ctx: StageContext, folder: Path, items) -> dict:
+        results = [e.result for e in items.values()]
+        return {"frames": len(results), "saturated_frames": sum(1 for r in results if r["saturated_px"] > 0),
+                "max_adu": max(r["max_adu"] for r in results), "bit_depth": ctx.model.instrument.bit_depth,
+                "exposure_s_min": min(r["exposure_s"] for r in results),
+                "exposure_s_max": max(r["exposure_s"] for r in results),
+                "stars_drawn_mean": sum(r.get("stars_drawn", 0) for r in results) / len(results)}
+
+    def report(self, ctx: StageContext, entry) -> list[tuple[str, str]]:
+        from ..render.compose_report import calibrated_vs_raw, science_strip
+
+        r = entry.result
+        rows = [["frames", r["frames"]], ["exposure", f"{r['exposure_s_min']:.4g} - {r['exposure_s_max']:.4g} s"],
+                ["ADC", f"{r['bit_depth']} bit, max {r['max_adu']} ADU, {r['saturated_frames']} frames with saturated pixels"],
+                ["stars drawn", f"{r['stars_drawn_mean']:.1f} per frame on average"]]
+        html = rep.table(["quantity", "value"], rows)
+        for png, alt in ((science_strip(ctx, entry), "science frames"), (calibrated_vs_raw(ctx, entry), "calibrated vs raw")):
+            if png:
+                html += rep.img_tag(png, alt)
+        return [(self.title, html)]
+
+
+def _preview(noisy, model, arrays, k: int):
+    """8-bit asinh-stretched preview with an optional info box (date, distance)."""
+    import cv2
+    import numpy as np
+
+    from ..render.images import asinh_stretch
+
+    img = (255 * asinh_stretch(np.maximum(noisy, 0), soft=0.05)).astype(np.uint8)
+    if model.output.infobox:
+        from ..timescales import astropy_time
+
+        t = astropy_time()(arrays["tdb_jd1"][k], arrays["tdb_jd2"][k], format="jd", scale="tdb").utc.isot
+        text = f"{t[:19]} UTC  d = {arrays['distance_m'][k] / 1e3:.2f} km"
+        cv2.putText(img, text, (4, img.shape[0] - 6), cv2.FONT_HERSHEY_SIMPLEX, 0.35, 255, 1, cv2.LINE_AA)
+    return img
