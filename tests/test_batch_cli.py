@@ -29,7 +29,9 @@ def test_quick_example_end_to_end_and_rerun_from_cache(tmp_path):
     assert (out / ".sispo-results").exists()
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["status"] == "ok" and manifest["project"]["hash"]
-    assert {s["name"] for s in manifest["stages"]} == {"scene", "render"}
+    from pipeline.stages import available_stages
+
+    assert [s["name"] for s in manifest["stages"]] == [s.name for s in available_stages()]
     assert manifest["packages"]["numpy"] == "1.26.4" and manifest["host"]["cpus"] >= 1
     assert manifest["seeds"]["body.seed"] == 7
     summary = json.loads((out / "summary.json").read_text())
@@ -39,11 +41,11 @@ def test_quick_example_end_to_end_and_rerun_from_cache(tmp_path):
     assert (out / "stages" / "scene" / "frames.npz").exists()
     again = _sispo("--batch", str(EXAMPLES / "quick.sispo"), "--out", str(out), "--cache", str(cache), "-q")
     assert again.returncode == 0
-    assert json.loads((out / "manifest.json").read_text())["stages"][0]["cache_hit"] is True
+    assert all(s["cache_hit"] for s in json.loads((out / "manifest.json").read_text())["stages"])
 
 
 def test_python_m_pipeline_is_the_same_entry(tmp_path):
-    res = subprocess.run([sys.executable, "-m", "pipeline", "--batch", str(EXAMPLES / "quick.sispo"), "--out",
+    res = subprocess.run([sys.executable, "-m", "pipeline", "--batch", str(EXAMPLES / "quick.sispo"), "--stages", "scene", "--out",
                           str(tmp_path / "o"), "--cache", str(tmp_path / "c"), "-q"], cwd=ROOT, capture_output=True,
                          text=True, timeout=300)
     assert res.returncode == 0, res.stderr

@@ -80,7 +80,7 @@ def test_bias_shifts_the_body_in_the_image(quick_copy):
 
 
 def test_long_exposure_warns_or_adds_a_faint_population(quick_copy, tmp_path):
-    replace_line(quick_copy, 'exposure = "2 ms"', 'exposure = "2 s"')
+    replace_line(quick_copy, 'exposure = "1 ms"', 'exposure = "2 s"')
     rec, folder = _scene(quick_copy, tmp_path / "c", tmp_path / "o")
     facts = rec.entry.result
     assert facts["limiting_magnitude_v"] > 10 and any("catalogue limit" in w for w in facts["warnings"])
