@@ -101,3 +101,20 @@ def test_all_black_frame():
     e = noisy_electrons(np.zeros((16, 16)), _sensor(read_noise=0.0), 1.0, rng)
     adu = digitise(e, _sensor(bias=10.0), 12)
     assert np.all(adu == 10) and not np.isnan(e).any()
+
+
+def test_bilinear_deposit_then_kernel_keeps_flux_and_centroid(tmp_path):
+    from pipeline.render.sensor import deposit_bilinear, load_kernel
+
+    (tmp_path / "k.txt").write_text("0 1 0\n1 4 1\n0 1 0\n")
+    kernel = load_kernel(tmp_path / "k.txt")
+    assert kernel.sum() == pytest.approx(1.0)
+    img = np.zeros((32, 32))
+    deposit_bilinear(img, np.array([10.3]), np.array([12.9]), np.array([500.0]))
+    out = convolve(img, kernel)
+    ys, xs = np.mgrid[0:32, 0:32] + 0.5
+    assert out.sum() == pytest.approx(500.0)
+    assert (out * xs).sum() / 500 == pytest.approx(10.3) and (out * ys).sum() / 500 == pytest.approx(12.9)
+    (tmp_path / "bad.txt").write_text("1 -2\n3 4\n")
+    with pytest.raises(ValueError):
+        load_kernel(tmp_path / "bad.txt")

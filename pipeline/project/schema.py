@@ -32,7 +32,7 @@ SCHEMA_VERSION = 1
 SHAPE_RESOURCES = ("steins", "toutatis", "gaspra")
 CODECS = (
     "png", "tiff_deflate", "tiff_lzw", "exr", "bz2", "gzip", "lzma", "zlib", "zstd",
-    "jpeg", "jpeg2000", "jpegls", "jpegxl", "webp", "lerc", "aec",
+    "jpeg", "jpeg2000", "jpeg2000_ratio", "jpegls", "jpegxl", "webp", "lerc", "aec",
 )
 
 
@@ -189,7 +189,8 @@ class Render(Section):
     adaptive_threshold: number(ge=0, le=1) = Field(0.0, description="Cycles adaptive sampling noise threshold (0: off).")
     max_bounces: integer(ge=0, le=64) = Field(2, description="Light bounces (airless body: direct light dominates).")
     device: Literal["AUTO", "CPU", "GPU"] = Field("AUTO", json_schema_extra={"affects_output": False})
-    denoise: bool = False
+    denoise: bool = Field(False, description="OpenImageDenoise on the render (alters noise statistics).")
+    passes: list[Literal["depth", "normal"]] = Field(default_factory=list, description="Extra EXR passes.")
     crop_margin: integer(ge=0, le=4096) = Field(16, description="Margin around the body's box [px].")
     seed: integer(ge=0) = 0
     chunk_size: integer(ge=1, le=10_000) = Field(8, description="Frames per render worker.",
@@ -214,19 +215,34 @@ class Sensor(Section):
     full_well: quantity("electrons", gt=0) = "20 ke-"
     gain: Union[Literal["auto"], quantity("gain", gt=0)] = Field("auto", description="'auto': full well maps to full scale.")
     bias: quantity("adu", ge=0) = "0 ADU"
-    psf: Literal["gaussian", "none"] = "gaussian"
+    psf: Literal["gaussian", "kernel", "none"] = Field("gaussian", description="PSF model; 'kernel' reads psf_kernel_file.")
+    psf_kernel_file: Optional[str] = Field(None, description="Text file (np.loadtxt) with a PSF kernel in pixels.")
     psf_diffraction_factor: number(gt=0, le=100) = 2.0
     exposure_mode: Literal["fixed", "auto"] = "fixed"
     seed: integer(ge=0) = 0
 
+    @model_validator(mode="after")
+    def _kernel_given(self) -> "Sensor":
+        if self.psf == "kernel" and not self.psf_kernel_file:
+            raise ValueError("sensor.psf_kernel_file: required when sensor.psf = 'kernel'")
+        return self
+
+
+class RateDistortion(Section):
+    """One codec measured at several levels for rate-distortion curves."""
+
+    codec: Literal[CODECS]
+    levels: list[number(ge=0, le=1e6)] = Field(..., min_length=1)
+
 
 class Compression(Section):
-    """Codec applied to the science frames."""
+    """Codec applied to the science frames (what is sent and passed downstream)."""
 
     codec: Literal[CODECS] = "png"
-    level: Optional[number(ge=0, le=1e6)] = None
-    crop: bool = False
+    level: Optional[number(ge=0, le=1e6)] = Field(None, description="Codec level (see docs/compression.md); default per codec.")
+    crop: bool = Field(False, description="Send only the body's box plus crop_margin.")
     crop_margin: integer(ge=0, le=4096) = 16
+    rd: list[RateDistortion] = Field(default_factory=list, description="Extra settings measured for rate-distortion.")
 
 
 class Reconstruction(Section):

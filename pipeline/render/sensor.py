@@ -66,6 +66,26 @@ def deposit_points(image: np.ndarray, u: np.ndarray, v: np.ndarray, electrons: n
             image[np.ix_(ys[oky], xs[okx])] += e * np.outer(wy[oky], wx[okx])
 
 
+def deposit_bilinear(image: np.ndarray, u: np.ndarray, v: np.ndarray, electrons: np.ndarray) -> None:
+    """Add point sources split bilinearly over the four pixels around (u, v) (before a user PSF kernel)."""
+    h, w = image.shape
+    x, y = np.asarray(u) - 0.5, np.asarray(v) - 0.5  # pixel centres at i + 0.5
+    ix, iy = np.floor(x).astype(int), np.floor(y).astype(int)
+    fx, fy = x - ix, y - iy
+    for dx, dy, wgt in ((0, 0, (1 - fx) * (1 - fy)), (1, 0, fx * (1 - fy)), (0, 1, (1 - fx) * fy), (1, 1, fx * fy)):
+        px, py = ix + dx, iy + dy
+        ok = (px >= 0) & (px < w) & (py >= 0) & (py < h)
+        np.add.at(image, (py[ok], px[ok]), (electrons * wgt)[ok])
+
+
+def load_kernel(path) -> np.ndarray:
+    """A user PSF kernel from a text file (``numpy.loadtxt``), normalised to unit sum."""
+    kernel = np.atleast_2d(np.loadtxt(path, dtype=np.float64))
+    if kernel.ndim != 2 or not np.all(np.isfinite(kernel)) or kernel.sum() <= 0 or (kernel < 0).any():
+        raise ValueError(f"{path}: a PSF kernel must be a 2-D table of non-negative numbers")
+    return kernel / kernel.sum()
+
+
 def smear_kernel(rate_cam: np.ndarray, exposure_s: float, focal_px: float) -> np.ndarray | None:
     """Line kernel for the image motion during the exposure; None when below 0.1 px.
 

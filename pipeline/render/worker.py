@@ -119,13 +119,40 @@ def _material(bpy, spec: dict):
     return mat, sun
 
 
+def _select_device(bpy, choice: str) -> str:
+    """'GPU'/'AUTO': enable the first GPU backend with devices (OptiX, CUDA, HIP, oneAPI, Metal); else CPU.
+
+    Prints ``NOTE device <name>`` so the parent can report what was used.
+    """
+    if choice in ("GPU", "AUTO"):
+        try:
+            prefs = bpy.context.preferences.addons["cycles"].preferences
+            for backend in ("OPTIX", "CUDA", "HIP", "ONEAPI", "METAL"):
+                try:
+                    prefs.compute_device_type = backend
+                except TypeError:
+                    continue
+                prefs.get_devices()
+                gpus = [d for d in prefs.devices if d.type == backend]
+                if gpus:
+                    for d in prefs.devices:
+                        d.use = d.type == backend
+                    print(f"NOTE device {backend} ({', '.join(d.name for d in gpus)})", flush=True)
+                    return "GPU"
+        except (KeyError, AttributeError) as exc:
+            print(f"NOTE device CPU (GPU query failed: {exc})", flush=True)
+            return "CPU"
+    print("NOTE device CPU", flush=True)
+    return "CPU"
+
+
 def _setup(bpy, job: dict):
     bpy.ops.wm.read_factory_settings(use_empty=True)
     scene = bpy.context.scene
     r, cyc = scene.render, scene.cycles
     r.engine = "CYCLES"
     spec = job["render"]
-    cyc.device = spec.get("device", "CPU")
+    cyc.device = _select_device(bpy, spec.get("device", "CPU"))
     cyc.samples = int(spec["samples"])
     cyc.use_adaptive_sampling = spec.get("adaptive_threshold", 0.0) > 0
     if cyc.use_adaptive_sampling:

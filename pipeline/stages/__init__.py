@@ -16,10 +16,11 @@ PLANNED = ("scene", "render", "compose", "compress", "reconstruct", "evaluate")
 def available_stages() -> list[Stage]:
     """Instances of the implemented stages, in pipeline order."""
     from .compose import ComposeStage
+    from .compress import CompressStage
     from .render import RenderStage
     from .scene import SceneStage
 
-    return [SceneStage(), RenderStage(), ComposeStage()]
+    return [SceneStage(), RenderStage(), ComposeStage(), CompressStage()]
 
 
 def default_graph() -> Graph:

@@ -29,8 +29,17 @@ class ComposeStage(Stage):
 
     def params(self, model) -> dict:
         inst = section_params(model.instrument)
-        return {"sensor": section_params(model.sensor), "instrument": inst, "exposure": model.sampling.exposure,
-                "previews": model.output.previews, "infobox": model.output.infobox}
+        return {"sensor": section_params(model.sensor, exclude=("psf_kernel_file",)), "instrument": inst,
+                "exposure": model.sampling.exposure, "previews": model.output.previews,
+                "infobox": model.output.infobox}
+
+    def input_files(self, project) -> dict[str, Path]:
+        """A user PSF kernel enters the key by content."""
+        name = project.model.sensor.psf_kernel_file
+        if project.model.sensor.psf != "kernel" or not name:
+            return {}
+        path = Path(name) if Path(name).is_absolute() else project.directory / name
+        return {"psf_kernel": path} if path.is_file() else {}
 
     def items(self, ctx: StageContext) -> list[str]:
         return [f"f{k:04d}" for k in range(ctx.model.sampling.frames)]
@@ -52,8 +61,8 @@ class ComposeStage(Stage):
 
         from ..render.images import full_frame, read_exr_layer, write_exr
         from ..render.photometry import aperture_area, pixel_reference_flux, psf_sigma_px, star_photon_flux
-        from ..render.sensor import (convolve, deposit_points, digitise, noisy_electrons, psf_kernel,
-                                     smear_kernel)
+        from ..render.sensor import (convolve, deposit_bilinear, deposit_points, digitise, noisy_electrons,
+                                     psf_kernel, smear_kernel)
 
         m, k = ctx.model, int(item[1:])
         inst, sensor = m.instrument, m.sensor
@@ -68,7 +77,14 @@ class ComposeStage(Stage):
             peak = float(body_rate.max())
             exposure = 0.8 * sensor.full_well / peak if peak > 0 else exposure
         sigma = psf_sigma_px(inst, sensor.psf_diffraction_factor) if sensor.psf == "gaussian" else 1e-6
-        expected = convolve(body_rate * exposure, psf_kernel(sigma)) if sensor.psf == "gaussian" else body_rate * exposure
+        kernel = self._kernel(ctx)
+        if sensor.psf == "gaussian":
+            expected = convolve(body_rate * exposure, psf_kernel(sigma))
+        elif kernel is not None:
+            expected = convolve(body_rate * exposure, kernel)
+        else:
+            expected = body_rate * exposure
+        points = np.zeros_like(expected) if kernel is not None else None  # point sources, blurred once by the kernel
         result: dict = {"exposure_s": exposure}
         zoom = render_entry.result.get("zoom")
         if zoom:  # sub-pixel body: integrated flux deposited at its sub-pixel position
@@ -80,7 +96,11 @@ class ComposeStage(Stage):
                 du, dv = (px * xs).sum() / total - size / 2, (px * ys).sum() / total - size / 2
                 cu, cv = render_entry.result["body_centre_px"]
                 flux = total * rate_per_l * exposure / zoom**2
-                deposit_points(expected, np.array([cu + du / zoom]), np.array([cv + dv / zoom]), np.array([flux]), sigma)
+                pu, pv, pe = np.array([cu + du / zoom]), np.array([cv + dv / zoom]), np.array([flux])
+                if points is not None:
+                    deposit_bilinear(points, pu, pv, pe)
+                else:
+                    deposit_points(expected, pu, pv, pe, sigma)
                 result["subpixel_flux_e"] = float(flux)
         stars = data["stars"]
         if stars is not None and m.stars.enabled:
@@ -88,8 +108,13 @@ class ComposeStage(Stage):
             u, v, vmag = stars["u"][sel], stars["v"][sel], stars["v_mag"][sel]
             hidden = alpha[np.clip(v.astype(int), 0, inst.height - 1), np.clip(u.astype(int), 0, inst.width - 1)] > 0.5
             e_star = star_photon_flux(vmag) * aperture_area(inst) * inst.quantum_efficiency * exposure
-            deposit_points(expected, u[~hidden], v[~hidden], e_star[~hidden], sigma)
+            if points is not None:
+                deposit_bilinear(points, u[~hidden], v[~hidden], e_star[~hidden])
+            else:
+                deposit_points(expected, u[~hidden], v[~hidden], e_star[~hidden], sigma)
             result.update(stars_drawn=int((~hidden).sum()), stars_hidden=int(hidden.sum()))
+        if points is not None:
+            expected = expected + convolve(points, kernel)
         smear = smear_kernel(a["jitter_rate_radps"][k], exposure, inst.focal_length / inst.pixel_pitch)
         if smear is not None:
             expected = convolve(expected, smear)
@@ -104,6 +129,17 @@ class ComposeStage(Stage):
         result.update(sum_expected_e=float(expected.sum()), peak_expected_e=float(expected.max()),
                       saturated_px=int((noisy >= sensor.full_well).sum()), max_adu=int(adu.max()))
         return result
+
+    def _kernel(self, ctx: StageContext):
+        """The user PSF kernel (``sensor.psf = 'kernel'``), else None."""
+        from ..render.sensor import load_kernel
+
+        files = self.input_files(ctx.project)
+        if ctx.model.sensor.psf != "kernel":
+            return None
+        if "psf_kernel" not in files:
+            raise FileNotFoundError(f"sensor.psf_kernel_file: {ctx.model.sensor.psf_kernel_file} not found")
+        return load_kernel(files["psf_kernel"])
 
     def run(self, ctx: StageContext, folder: Path, items) -> dict:
         results = [e.result for e in items.values()]

@@ -7,7 +7,8 @@ unfinished frames retried once in a new worker; frames that fail again are repor
 worker's error while the others go on. Cancel terminates the worker's process group.
 
 Per frame: ``frame.exr`` (multilayer float32: ``ViewLayer.Combined`` RGBA radiance per unit solar
-irradiance [sr^-1]; the crop window is in the item result) unless the body is out of view.
+irradiance [sr^-1], plus ``ViewLayer.Depth`` / ``ViewLayer.Normal`` when ``render.passes`` asks; the
+crop window is in the item result) unless the body is out of view.
 """
 
 from __future__ import annotations
@@ -107,6 +108,7 @@ class RenderStage(Stage):
                     "render": {"samples": samples, "max_bounces": ctx.model.render.max_bounces,
                                "denoise": ctx.model.render.denoise, "device": _device(ctx.model.render.device),
                                "adaptive_threshold": ctx.model.render.adaptive_threshold,
+                               "passes": list(ctx.model.render.passes),
                                "threads": max(1, (os.cpu_count() or 1) // max(1, ctx.jobs))},
                     "camera": {"width": inst.width, "height": inst.height, "focal_mm": inst.focal_length * 1e3,
                                "pitch_mm": inst.pixel_pitch * 1e3},
@@ -151,6 +153,8 @@ class RenderStage(Stage):
                                                  "body_centre_px": spec.get("body_centre_px")})
                 elif parts[0] == "ERROR" and len(parts) >= 3:
                     errors[parts[1]] = parts[2]
+                elif parts[0] == "NOTE" and len(parts) >= 3 and parts[1] == "device":
+                    prep["device_used"] = parts[2]
 
             env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(PACKAGE_ROOT), os.environ.get("PYTHONPATH", "")]))
             timeout = 60.0 + len(frames) * ctx.model.render.frame_timeout
@@ -181,6 +185,7 @@ class RenderStage(Stage):
             "seconds_per_frame_max": max(secs) if secs else 0.0,
             "rendered_area_fraction_mean": sum(area) / len(area) if area else 1.0,
             "denoised": bool(ctx.model.render.denoise),
+            "device": prep.get("device_used", "not reported"),
             "note": "denoising alters noise statistics" if ctx.model.render.denoise else "",
         }
 
@@ -191,7 +196,8 @@ class RenderStage(Stage):
         rows = [["frames", f"{r['frames']} ({r['empty_frames']} out of view, {r['zoomed_frames']} sub-pixel zoomed)"],
                 ["samples per pixel", r["samples_why"]],
                 ["time per frame", f"mean {r['seconds_per_frame_mean']:.2f} s, max {r['seconds_per_frame_max']:.2f} s"],
-                ["rendered area", f"{100 * r['rendered_area_fraction_mean']:.1f} % of the frame (crop to the body)"]]
+                ["rendered area", f"{100 * r['rendered_area_fraction_mean']:.1f} % of the frame (crop to the body)"],
+                ["device", r.get("device", "")]]
         if r.get("note"):
             rows.append(["note", r["note"]])
         strip = frame_strip(ctx.cache, entry, ctx.model.instrument)
@@ -199,5 +205,5 @@ class RenderStage(Stage):
 
 
 def _device(choice: str) -> str:
-    """Cycles device: GPU only when asked and a GPU backend is configured; AUTO and CPU render on the CPU."""
-    return "GPU" if choice == "GPU" else "CPU"
+    """The worker resolves 'AUTO' and 'GPU' to an available GPU backend, else the CPU (it reports which)."""
+    return choice

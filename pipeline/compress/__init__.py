@@ -1,0 +1,1 @@
+"""Compression lab: codec registry, metrics, difference images, rate-distortion."""

@@ -1,0 +1,147 @@
+"""Compress stage: the chosen codec on every science frame, plus an optional rate-distortion sweep.
+
+Per frame (one cache item): the codestream ``frame.<ext>``, ``decoded.png`` (the frame as received,
+written losslessly for reconstruction; zeros outside the crop window when cropping) and the metrics
+of :func:`pipeline.compress.metrics.frame_metrics`. With ``compression.crop`` the frame is cut to the
+body's box plus ``crop_margin`` (the window is stored in the item result) and the uncropped stream is
+measured as well, so the report compares data volumes. ``compression.rd`` lists extra (codec, levels)
+settings measured on the same frames for rate-distortion curves. Frames are independent items, run
+``--jobs`` at a time (the codecs release the GIL), at most that many frames in memory.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from .. import report as rep
+from ..graph import Stage, StageContext, section_params
+
+
+class CompressStage(Stage):
+    """Lossless and lossy codecs, metrics, difference images and rate-distortion."""
+
+    name = "compress"
+    title = "Compression"
+    STAGE_VERSION = 1
+    depends_on = ("scene", "render", "compose")
+
+    def params(self, model) -> dict:
+        return {"compression": section_params(model.compression), "bits": model.instrument.bit_depth}
+
+    def items(self, ctx: StageContext) -> list[str]:
+        return [f"f{k:04d}" for k in range(ctx.model.sampling.frames)]
+
+    def run_item(self, ctx: StageContext, item: str, folder: Path) -> dict:
+        import cv2
+        import numpy as np
+
+        from ..compress.codecs import get_codec
+        from ..render.images import full_frame
+
+        comp, bits = ctx.model.compression, ctx.model.instrument.bit_depth
+        compose_entry = ctx.cache.get(ctx.upstream["compose"].meta["items"][item])
+        frame = cv2.imread(str(compose_entry.file("science.png")), cv2.IMREAD_UNCHANGED)
+        inst = ctx.model.instrument
+        alpha = full_frame(ctx.cache.get(ctx.upstream["render"].meta["items"][item]), inst.width, inst.height)[1]
+        body = alpha > 0.5
+        window = _crop_window(body, comp.crop_margin) if comp.crop else None
+        x0, y0, x1, y1 = window or (0, 0, frame.shape[1], frame.shape[0])
+        sent, sent_body = frame[y0:y1, x0:x1], body[y0:y1, x0:x1]
+        codec = get_codec(comp.codec)
+        pixels = frame.size
+        metrics = _measure(codec, comp.level, sent, sent_body, bits, folder, pixels)
+        decoded = np.zeros_like(frame)
+        decoded[y0:y1, x0:x1] = metrics.pop("_decoded")
+        cv2.imwrite(str(folder / "decoded.png"), decoded)
+        result = {"crop": list(window) if window else None, **metrics}
+        if window:
+            full = _measure(codec, comp.level, frame, body, bits, None, pixels)
+            full.pop("_decoded")
+            result["uncropped_bytes"] = full["bytes"]
+        result["rd"] = []
+        for spec in comp.rd:
+            rd_codec = get_codec(spec.codec)
+            for level in spec.levels:
+                m = _measure(rd_codec, level, sent, sent_body, bits, None, pixels)
+                m.pop("_decoded")
+                result["rd"].append({"codec": spec.codec, "level": level, **m})
+        return result
+
+    def run(self, ctx: StageContext, folder: Path, items) -> dict:
+        import numpy as np
+
+        results = [e.result for e in items.values()]
+        total = sum(r["bytes"] for r in results)
+        inst = ctx.model.instrument
+        raw = len(results) * inst.width * inst.height * ((inst.bit_depth + 7) // 8)
+
+        def mean(key, rows):
+            vals = [r[key] for r in rows if r.get(key) is not None]
+            return float(np.mean(vals)) if vals else None
+
+        rd: dict[str, dict] = {}
+        for r in results:
+            for point in r["rd"]:
+                rd.setdefault(f"{point['codec']}@{point['level']:g}", []).append(point)
+        return {
+            "codec": ctx.model.compression.codec, "level": ctx.model.compression.level, "frames": len(results),
+            "bytes": total, "raw_bytes": raw, "ratio": raw / max(total, 1), "bpp": 8.0 * total / (raw / ((inst.bit_depth + 7) // 8)),
+            "uncropped_bytes": sum(r.get("uncropped_bytes", r["bytes"]) for r in results),
+            "psnr_db_mean": mean("psnr_db", results), "psnr_body_db_mean": mean("psnr_body_db", results),
+            "ssim_mean": mean("ssim", results), "max_abs_error": max(r["max_abs_error"] for r in results),
+            "altered_percent_mean": mean("altered_percent", results),
+            "encode_s_mean": mean("encode_s", results), "decode_s_mean": mean("decode_s", results),
+            "rd": [{"codec": pts[0]["codec"], "level": pts[0]["level"], "bytes": sum(p["bytes"] for p in pts),
+                    "bpp": mean("bpp", pts), "psnr_db": mean("psnr_db", pts), "ssim": mean("ssim", pts),
+                    "altered_percent": mean("altered_percent", pts)} for pts in rd.values()],
+        }
+
+    def report(self, ctx: StageContext, entry) -> list[tuple[str, str]]:
+        from ..compress.figures import difference_figure, rd_figure
+
+        r = entry.result
+        fmt = lambda v, f="{:.2f}": "lossless" if v is None else f.format(v)  # noqa: E731
+        rows = [[f"{r['codec']} @ {r['level']}", f"{r['bytes']:,}", f"{r['ratio']:.2f}", f"{r['bpp']:.3f}",
+                 fmt(r["psnr_db_mean"]), fmt(r["psnr_body_db_mean"]), f"{r['ssim_mean']:.4f}", r["max_abs_error"],
+                 f"{r['altered_percent_mean']:.2f}", f"{1e3 * r['encode_s_mean']:.1f} / {1e3 * r['decode_s_mean']:.1f}"]]
+        rows += [[f"{p['codec']} @ {p['level']:g}", f"{p['bytes']:,}", "", f"{p['bpp']:.3f}", fmt(p["psnr_db"]), "",
+                  f"{p['ssim']:.4f}", "", f"{p['altered_percent']:.2f}", ""] for p in r["rd"]]
+        html = rep.table(["setting", "bytes", "ratio", "bits/px", "PSNR [dB]", "PSNR body [dB]", "SSIM",
+                          "max |err|", "altered [%]", "enc/dec [ms]"], rows, (1, 2, 3, 4, 5, 6, 7, 8))
+        if r["uncropped_bytes"] != r["bytes"]:
+            html += (f"<p>Cropping to the body: {r['bytes']:,} bytes sent instead of {r['uncropped_bytes']:,} "
+                     f"({100 * r['bytes'] / r['uncropped_bytes']:.1f} %).</p>")
+        for png, alt in ((difference_figure(ctx, entry), "difference images"), (rd_figure(entry), "rate-distortion")):
+            if png:
+                html += rep.img_tag(png, alt)
+        return [(self.title, html)]
+
+
+def _measure(codec, level, frame, body, bits: int, folder: Path | None, frame_pixels: int) -> dict:
+    """Encode, decode and score one frame (writes the codestream into ``folder`` when given)."""
+    from ..compress.metrics import frame_metrics
+
+    start = time.perf_counter()
+    data = codec.encode(frame, level)
+    encode_s = time.perf_counter() - start
+    if folder is not None:
+        (folder / f"frame.{codec.extension}").write_bytes(data)
+    start = time.perf_counter()
+    decoded = codec.decode(data, frame.shape, frame.dtype)
+    decode_s = time.perf_counter() - start
+    metrics = frame_metrics(frame, decoded, len(data), bits, body, encode_s, decode_s, frame_pixels)
+    metrics["_decoded"] = decoded
+    return metrics
+
+
+def _crop_window(body, margin: int):
+    """Box (x0, y0, x1, y1) around the body pixels plus ``margin``; None when the body is not in view."""
+    import numpy as np
+
+    ys, xs = np.nonzero(body)
+    if xs.size == 0:
+        return None
+    h, w = body.shape
+    return (max(0, int(xs.min()) - margin), max(0, int(ys.min()) - margin),
+            min(w, int(xs.max()) + 1 + margin), min(h, int(ys.max()) + 1 + margin))
