@@ -68,6 +68,7 @@ def _rms(image: np.ndarray, ref: np.ndarray) -> float:
 
 
 def bench_size(tmp: Path, width: int, height: int, ref_spp: int) -> list[dict]:
+    """All configurations at one image size."""
     cache = tmp / f"cache-{width}"
     ref, ref_t, _, _ = _render(_project(tmp, width, height, **{"render.samples": ref_spp}), cache)
     rows = [{"size": f"{width}x{height}", "config": f"reference {ref_spp} spp", "spp": ref_spp,
@@ -111,13 +112,14 @@ def plot(rows: list[dict], path: Path) -> None:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--full", action="store_true", help="also benchmark 2464x2054 (slow on a 2-core CPU)")
+    parser.add_argument("--only-full", action="store_true", help="benchmark 2464x2054 only")
     parser.add_argument("--ref-spp", type=int, default=256)
     parser.add_argument("--out", default=str(ROOT / "build" / "bench" / "render.json"))
     args = parser.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="sispo-bench-"))
     try:
-        rows = bench_size(tmp, 640, 512, args.ref_spp)
-        if args.full:
+        rows = [] if args.only_full else bench_size(tmp, 640, 512, args.ref_spp)
+        if args.full or args.only_full:
             rows += bench_size(tmp, 2464, 2054, args.ref_spp)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)

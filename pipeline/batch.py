@@ -191,8 +191,38 @@ def _study_report(project, outcomes: list[RunOutcome], folder: Path) -> str:
         rows.append([link, o.run.label, o.status, f"{hits}/{len(o.records)}",
                      f"{sum(r.seconds for r in o.records):.2f}", o.error])
     body = rep.table(["run", "parameters", "status", "stages from cache", "time [s]", "error"], rows, (4,))
-    return rep.page(project.model.project.name, [("Study runs", body)],
+    sections = [("Study runs", body)]
+    figure = _study_rd_figure(outcomes)
+    if figure:
+        sections.append(("Data volume against quality", rep.img_tag(figure, "study rate-distortion")))
+    return rep.page(project.model.project.name, sections,
                     subtitle=f"{len(outcomes)} runs ({project.model.study.mode} of {len(project.model.study.axes)} axes)")
+
+
+def _study_rd_figure(outcomes: list[RunOutcome]) -> bytes | None:
+    """PSNR and data volume of the sent frames across runs, one line per setting of the other axes."""
+    groups: dict[str, list[tuple[float, float, str]]] = {}
+    for o in outcomes:
+        rec = {r.name: r for r in o.records}.get("compress")
+        if rec is None or rec.entry is None:
+            continue
+        r = rec.entry.result
+        others = ", ".join(f"{k}={v}" for k, v in o.run.overrides.items() if not k.startswith("compression"))
+        psnr = r["psnr_db_mean"] if r["psnr_db_mean"] is not None else float("nan")
+        groups.setdefault(others or "all", []).append((r["bpp"], psnr, f"{r['codec']}@{r['level']}"))
+    if not groups:
+        return None
+    fig = rep.new_figure(8.0, 4.0)
+    ax = fig.add_subplot(111)
+    for label, pts in sorted(groups.items()):
+        pts.sort()
+        ax.plot([p[0] for p in pts], [p[1] for p in pts], "o-", ms=4, label=label)
+    ax.set_xscale("log")
+    ax.set_xlabel("bits per pixel sent")
+    ax.set_ylabel("PSNR of the sent frames [dB] (lossless runs not drawn)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=6)
+    return rep.figure_png(fig)
 
 
 def run_batch(path: str | os.PathLike, *, stages: list[str] | None = None, force: bool = False, jobs: int = 1,

@@ -110,6 +110,14 @@ class Cache:
             return None
         return Entry(key, path, meta)
 
+    def drop(self, key: str) -> None:
+        """Remove an entry so that it can be recomputed (``--force``); results folders keep their hard links."""
+        path = self._path(key)
+        if path.exists():
+            trash = self.tmp / f"dropped-{key[:16]}-{uuid.uuid4().hex[:8]}"
+            os.rename(path, trash)  # one step: readers see the old entry or none
+            shutil.rmtree(trash, ignore_errors=True)
+
     def __contains__(self, key: str) -> bool:
         return self.get(key) is not None
 

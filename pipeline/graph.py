@@ -202,6 +202,8 @@ def _run_items(stage: Stage, ctx: StageContext, record: StageRecord, force: bool
     done: dict[str, Entry] = {}
     todo = []
     for item in items:
+        if force:
+            ctx.cache.drop(item_key(ctx.key, item))
         entry = None if force else ctx.cache.get(item_key(ctx.key, item))
         if entry is not None:
             done[item] = entry
@@ -257,6 +259,8 @@ def run_stage(stage: Stage, project, cache: Cache, upstream: dict[str, Entry], p
     started = time.monotonic()
     record.key = compute_key(stage, project, {name: e.key for name, e in upstream.items()})
     ctx = StageContext(project, cache, record.key, upstream, progress, token, jobs)
+    if force:
+        cache.drop(record.key)  # --force replaces the entry instead of keeping the first one written
     cached = None if force else cache.get(record.key)
     if cached is not None:
         record.cache_hit, record.status, record.entry = True, "cached", cached

@@ -42,12 +42,13 @@ _UNITS: dict[str, dict[str, float]] = {
     "gain": {"e-/ADU": 1.0, "e-/DN": 1.0},
     "adu": {"ADU": 1.0, "DN": 1.0},
     "pixels": {"px": 1.0},
+    "data": {"bit": 1.0, "kbit": 1e3, "Mbit": 1e6, "Gbit": 1e9, "B": 8.0, "kB": 8e3, "MB": 8e6, "GB": 8e9},
 }
 
 _EXAMPLES = {
     "length": "50 km", "speed": "10 km/s", "time": "120 s", "angle": "3.408 deg",
     "angular_rate": "0.1 deg/s", "gm": "1.32712440018e20 m3/s2", "electrons": "10 e-",
-    "electron_rate": "0.5 e-/s", "gain": "2 e-/ADU", "adu": "100 ADU", "pixels": "16 px",
+    "electron_rate": "0.5 e-/s", "gain": "2 e-/ADU", "adu": "100 ADU", "pixels": "16 px", "data": "200 Mbit",
 }
 
 _NUMBER = r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?"

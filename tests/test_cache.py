@@ -176,3 +176,11 @@ def test_study_runs_share_upstream_entries(tmp_path, cache_dir, calls):
     summary = json.loads((tmp_path / "o" / "summary.json").read_text())
     assert [r["status"] for r in summary["runs"]] == ["ok", "ok"]
     assert (tmp_path / "o" / "runs" / outcome.runs[1].run.run_id / "report.html").exists()
+
+
+def test_force_replaces_the_entry(quick_copy, cache_dir, tmp_path, calls):
+    first = _run(quick_copy, cache_dir, tmp_path / "o")
+    created = Cache(cache_dir).get(first["codec"].key).meta["created"]
+    again = _run(quick_copy, cache_dir, tmp_path / "o", stages=["codec"], force=True)
+    assert again["codec"].key == first["codec"].key
+    assert Cache(cache_dir).get(again["codec"].key).meta["created"] > created

@@ -78,12 +78,14 @@ def test_sub_pixel_body_flux_is_continuous(quick_copy, tmp_path):
     assert totals["900 km"] == pytest.approx(totals["600 km"], rel=0.02)
 
 
-def _worker_pids() -> list[int]:
+def _worker_pids(mine: Path) -> list[int]:
+    """Render workers started by this test (their job files live under ``mine``)."""
     pids = []
     for proc in Path("/proc").iterdir():
         if proc.name.isdigit():
             try:
-                if b"pipeline.render.worker" in (proc / "cmdline").read_bytes():
+                cmdline = (proc / "cmdline").read_bytes()
+                if b"pipeline.render.worker" in cmdline and str(mine).encode() in cmdline:
                     pids.append(int(proc.name))
             except OSError:
                 continue
@@ -98,7 +100,7 @@ def test_killed_worker_is_retried_and_finished_frames_kept(quick_copy, tmp_path)
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline:
             objects = list((tmp_path / "c" / "objects").glob("*/*/frame.exr"))
-            pids = _worker_pids()
+            pids = _worker_pids(tmp_path)
             if len(objects) >= 3 and pids:
                 for pid in pids:
                     os.kill(pid, signal.SIGKILL)
@@ -133,7 +135,7 @@ def test_cancel_kills_the_render_within_2_s(quick_copy, tmp_path):
     assert proc.returncode == 130
     assert time.monotonic() - sent < 2.0
     time.sleep(0.2)
-    assert _worker_pids() == []
+    assert _worker_pids(tmp_path) == []
     manifest = json.loads((tmp_path / "o" / "manifest.json").read_text())
     render = [s for s in manifest["stages"] if s["name"] == "render"][0]
     assert render["status"] == "cancelled"

@@ -191,6 +191,7 @@ class Render(Section):
     device: Literal["AUTO", "CPU", "GPU"] = Field("AUTO", json_schema_extra={"affects_output": False})
     denoise: bool = Field(False, description="OpenImageDenoise on the render (alters noise statistics).")
     passes: list[Literal["depth", "normal"]] = Field(default_factory=list, description="Extra EXR passes.")
+    noise_check: bool = Field(True, description="Measure render noise at CA (two seeds at N/16, N/4, N spp) for the report.")
     crop_margin: integer(ge=0, le=4096) = Field(16, description="Margin around the body's box [px].")
     seed: integer(ge=0) = 0
     chunk_size: integer(ge=1, le=10_000) = Field(8, description="Frames per render worker.",
@@ -235,6 +236,35 @@ class RateDistortion(Section):
     levels: list[number(ge=0, le=1e6)] = Field(..., min_length=1)
 
 
+class Setting(Section):
+    """A codec and level."""
+
+    codec: Literal[CODECS]
+    level: Optional[number(ge=0, le=1e6)] = None
+
+
+class Downlink(Section):
+    """Data budget and link losses (see pipeline/compress/downlink.py)."""
+
+    budget: Optional[quantity("data", gt=0)] = Field(None, description="Total downlink budget [bit]; unset: no budget.")
+    priority: Literal["closest_approach", "uniform"] = "closest_approach"
+    ladder: list[Setting] = Field(default_factory=list, description="Settings from best to cheapest for the budget.")
+    packet_bytes: integer(ge=16, le=1_000_000) = Field(1024, description="Packet size [bytes].")
+    loss: Literal["none", "independent", "gilbert_elliott"] = "none"
+    loss_probability: number(ge=0, le=1) = Field(0.0, description="Independent loss probability per packet.")
+    p_good_to_bad: number(ge=0, le=1) = 0.01
+    p_bad_to_good: number(ge=0, le=1) = 0.3
+    loss_good: number(ge=0, le=1) = 0.0
+    loss_bad: number(ge=0, le=1) = 0.5
+    seed: integer(ge=0) = 0
+
+    @model_validator(mode="after")
+    def _ladder_for_budget(self) -> "Downlink":
+        if self.budget is not None and not self.ladder:
+            raise ValueError("compression.downlink.ladder: required when a budget is set (best setting first)")
+        return self
+
+
 class Compression(Section):
     """Codec applied to the science frames (what is sent and passed downstream)."""
 
@@ -243,6 +273,7 @@ class Compression(Section):
     crop: bool = Field(False, description="Send only the body's box plus crop_margin.")
     crop_margin: integer(ge=0, le=4096) = 16
     rd: list[RateDistortion] = Field(default_factory=list, description="Extra settings measured for rate-distortion.")
+    downlink: Downlink = Downlink()
 
 
 class Reconstruction(Section):

@@ -51,10 +51,19 @@ class CompressStage(Stage):
         codec = get_codec(comp.codec)
         pixels = frame.size
         metrics = _measure(codec, comp.level, sent, sent_body, bits, folder, pixels)
-        decoded = np.zeros_like(frame)
-        decoded[y0:y1, x0:x1] = metrics.pop("_decoded")
-        cv2.imwrite(str(folder / "decoded.png"), decoded)
+        received = metrics.pop("_decoded")
         result = {"crop": list(window) if window else None, **metrics}
+        link = comp.downlink
+        if link.loss != "none" and link.budget is None:
+            stream = (folder / f"frame.{codec.extension}").read_bytes()
+            received, loss = _through_link(codec, stream, sent, link, int(item[1:]))
+            result["link"] = loss
+        if received is not None:
+            decoded = np.zeros_like(frame)
+            decoded[y0:y1, x0:x1] = received
+            cv2.imwrite(str(folder / "decoded.png"), decoded)
+        if link.budget is not None:
+            result["ladder_bytes"] = [len(get_codec(s.codec).encode(sent, s.level)) for s in link.ladder]
         if window:
             full = _measure(codec, comp.level, frame, body, bits, None, pixels)
             full.pop("_decoded")
@@ -80,6 +89,7 @@ class CompressStage(Stage):
             vals = [r[key] for r in rows if r.get(key) is not None]
             return float(np.mean(vals)) if vals else None
 
+        downlink = _budget(ctx, folder, items) if ctx.model.compression.downlink.budget is not None else None
         rd: dict[str, dict] = {}
         for r in results:
             for point in r["rd"]:
@@ -95,6 +105,8 @@ class CompressStage(Stage):
             "rd": [{"codec": pts[0]["codec"], "level": pts[0]["level"], "bytes": sum(p["bytes"] for p in pts),
                     "bpp": mean("bpp", pts), "psnr_db": mean("psnr_db", pts), "ssim": mean("ssim", pts),
                     "altered_percent": mean("altered_percent", pts)} for pts in rd.values()],
+            "link_lost_frames": [k for k, e in sorted(items.items()) if e.result.get("link", {}).get("lost")],
+            "downlink": downlink,
         }
 
     def report(self, ctx: StageContext, entry) -> list[tuple[str, str]]:
@@ -109,6 +121,15 @@ class CompressStage(Stage):
                   f"{p['ssim']:.4f}", "", f"{p['altered_percent']:.2f}", ""] for p in r["rd"]]
         html = rep.table(["setting", "bytes", "ratio", "bits/px", "PSNR [dB]", "PSNR body [dB]", "SSIM",
                           "max |err|", "altered [%]", "enc/dec [ms]"], rows, (1, 2, 3, 4, 5, 6, 7, 8))
+        if r.get("link_lost_frames"):
+            html += (f"<p class='failed'>Link losses: {len(r['link_lost_frames'])} frames could not be decoded "
+                     f"and are reported lost: {', '.join(r['link_lost_frames'])}.</p>")
+        if r.get("downlink"):
+            d = r["downlink"]
+            html += (f"<p>Downlink budget {d['budget_bytes'] * 8 / 1e6:.3f} Mbit: sent {d['sent_bytes'] * 8 / 1e6:.3f} Mbit; "
+                     f"{d['frames_sent']} frames sent, {len(d['not_sent'])} not sent, {len(d['lost'])} lost on the link. "
+                     + " ".join(d["notes"]) + "</p>")
+            html += rep.table(["setting", "frames"], [[k, v] for k, v in d["settings_used"].items()])
         if r["uncropped_bytes"] != r["bytes"]:
             html += (f"<p>Cropping to the body: {r['bytes']:,} bytes sent instead of {r['uncropped_bytes']:,} "
                      f"({100 * r['bytes'] / r['uncropped_bytes']:.1f} %).</p>")
@@ -145,3 +166,72 @@ def _crop_window(body, margin: int):
     h, w = body.shape
     return (max(0, int(xs.min()) - margin), max(0, int(ys.min()) - margin),
             min(w, int(xs.max()) + 1 + margin), min(h, int(ys.max()) + 1 + margin))
+
+
+def _through_link(codec, stream: bytes, sent, link, frame_index: int):
+    """Send a stream through the lossy link; returns (decoded or None, facts)."""
+    import numpy as np
+
+    from ..compress.codecs import CodecError
+    from ..compress.downlink import lost_packets, transmit
+
+    rng = np.random.default_rng((link.seed, frame_index))
+    n = -(-len(stream) // link.packet_bytes)
+    lost = lost_packets(n, link.loss, rng, link.loss_probability, link.p_good_to_bad, link.p_bad_to_good,
+                        link.loss_good, link.loss_bad)
+    facts = {"packets": int(n), "packets_lost": int(lost.sum()), "lost": False}
+    try:
+        decoded = codec.decode(transmit(stream, link.packet_bytes, lost), sent.shape, sent.dtype)
+    except CodecError as exc:
+        facts.update(lost=True, error=str(exc))
+        return None, facts
+    facts["damaged_pixels"] = int(np.count_nonzero(decoded != sent))
+    return decoded, facts
+
+
+def _budget(ctx, folder: Path, items) -> dict:
+    """Allocate ladder settings under the budget, send them through the link, write ``downlink/f*.png``."""
+    import cv2
+    import numpy as np
+
+    from ..compress.codecs import get_codec
+    from ..compress.downlink import allocate
+
+    comp, link = ctx.model.compression, ctx.model.compression.downlink
+    names = sorted(items)
+    sizes = np.array([items[n].result["ladder_bytes"] for n in names], dtype=np.float64)
+    if link.priority == "closest_approach":
+        dist = np.load(ctx.upstream["scene"].file("frames.npz"))["distance_m"]
+        priority = np.argsort(np.argsort(dist, kind="stable"), kind="stable")
+    else:
+        priority = np.arange(len(names))
+    choice, notes = allocate(sizes, priority, link.budget / 8.0)
+    out = folder / "downlink"
+    out.mkdir()
+    used: dict[str, int] = {}
+    lost, sent_bytes = [], 0
+    for k, name in enumerate(names):
+        if choice[k] < 0:
+            continue
+        setting = link.ladder[int(choice[k])]
+        label = f"{setting.codec} @ {setting.level if setting.level is not None else 'default'}"
+        used[label] = used.get(label, 0) + 1
+        frame = cv2.imread(str(ctx.cache.get(ctx.upstream["compose"].meta["items"][name]).file("science.png")),
+                           cv2.IMREAD_UNCHANGED)
+        window = items[name].result.get("crop")
+        x0, y0, x1, y1 = window or (0, 0, frame.shape[1], frame.shape[0])
+        sent = np.ascontiguousarray(frame[y0:y1, x0:x1])
+        codec = get_codec(setting.codec)
+        stream = codec.encode(sent, setting.level)
+        sent_bytes += len(stream)
+        received, facts = _through_link(codec, stream, sent, link, k) if link.loss != "none" else \
+            (codec.decode(stream, sent.shape, sent.dtype), {"lost": False})
+        if facts["lost"]:
+            lost.append(name)
+            continue
+        decoded = np.zeros_like(frame)
+        decoded[y0:y1, x0:x1] = received
+        cv2.imwrite(str(out / f"{name}.png"), decoded)
+    return {"budget_bytes": link.budget / 8.0, "sent_bytes": sent_bytes, "frames_sent": int((choice >= 0).sum()),
+            "not_sent": [n for k, n in enumerate(names) if choice[k] < 0], "lost": lost,
+            "settings_used": used, "choice": [int(c) for c in choice], "notes": notes}

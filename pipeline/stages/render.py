@@ -45,7 +45,7 @@ class RenderStage(Stage):
 
     name = "render"
     title = "Render (Cycles)"
-    STAGE_VERSION = 2
+    STAGE_VERSION = 3
     depends_on = ("scene",)
 
     def __init__(self):
@@ -177,7 +177,14 @@ class RenderStage(Stage):
         crops = [e.result["crop"] for e in items.values() if e.result.get("crop")]
         inst = ctx.model.instrument
         area = [((c[2] - c[0]) * (c[3] - c[1])) / (inst.width * inst.height) for c in crops]
+        check = None
+        if ctx.model.render.noise_check:
+            from ..render.noise_check import measure
+
+            ctx.progress.message(self.name, "render noise check")
+            check = measure(ctx, prep, folder, PACKAGE_ROOT)
         return {
+            "noise_check": check,
             "frames": len(items), "samples": prep["samples"], "samples_why": prep["samples_why"],
             "empty_frames": sum(1 for e in items.values() if e.result.get("empty")),
             "zoomed_frames": sum(1 for e in items.values() if e.result.get("zoom")),
@@ -200,8 +207,19 @@ class RenderStage(Stage):
                 ["device", r.get("device", "")]]
         if r.get("note"):
             rows.append(["note", r["note"]])
+        check = r.get("noise_check")
+        if check:
+            last = check["points"][-1]
+            rows.append(["measured render noise", f"{100 * last['noise_rel']:.2f} % at {last['spp']} spp"
+                         + (f" (shot noise {100 * check['shot_noise_rel']:.2f} %, target "
+                            f"{100 * check['target_rel']:.2f} %)" if check.get("target_rel") else "")])
         strip = frame_strip(ctx.cache, entry, ctx.model.instrument)
-        return [(self.title, rep.table(["quantity", "value"], rows) + (rep.img_tag(strip, "frames") if strip else ""))]
+        html = rep.table(["quantity", "value"], rows) + (rep.img_tag(strip, "frames") if strip else "")
+        if check:
+            from ..render.noise_check import figure
+
+            html += rep.img_tag(figure(check), "render noise against time")
+        return [(self.title, html)]
 
 
 def _device(choice: str) -> str:
