@@ -118,3 +118,17 @@ def test_bilinear_deposit_then_kernel_keeps_flux_and_centroid(tmp_path):
     (tmp_path / "bad.txt").write_text("1 -2\n3 4\n")
     with pytest.raises(ValueError):
         load_kernel(tmp_path / "bad.txt")
+
+
+def test_bayer_factors_follow_solar_colours():
+    from pipeline.render.photometry import solar_photon_flux
+    from pipeline.render.sensor import bayer_factors
+
+    inst = SimpleNamespace(quantum_efficiency=0.25)
+    sensor = SimpleNamespace(qe_rgb=(0.25, 0.25, 0.25))
+    f = bayer_factors((4, 4), sensor, inst, 1.5e11)
+    assert f[0, 1] == pytest.approx(1.0) and f[1, 0] == pytest.approx(1.0)  # green = V with the same QE
+    d = 1.5e11
+    assert f[0, 0] == pytest.approx(solar_photon_flux(d, "R") / solar_photon_flux(d, "V"))
+    assert f[1, 1] == pytest.approx(solar_photon_flux(d, "B") / solar_photon_flux(d, "V"))
+    assert f[0, 0] > 1.0 > f[1, 1]  # the Sun is red-ish in photons: more R than B photons

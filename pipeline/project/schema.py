@@ -220,6 +220,9 @@ class Sensor(Section):
     psf_kernel_file: Optional[str] = Field(None, description="Text file (np.loadtxt) with a PSF kernel in pixels.")
     psf_diffraction_factor: number(gt=0, le=100) = 2.0
     exposure_mode: Literal["fixed", "auto"] = "fixed"
+    color: Literal["mono", "bayer_rggb"] = Field("mono", description="Monochrome, or an RGGB Bayer mosaic.")
+    qe_rgb: tuple[number(gt=0, le=1), number(gt=0, le=1), number(gt=0, le=1)] = Field(
+        (0.20, 0.25, 0.15), description="Quantum efficiency behind the R, G, B filters (Bayer sensors).")
     seed: integer(ge=0) = 0
 
     @model_validator(mode="after")

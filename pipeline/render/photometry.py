@@ -2,8 +2,10 @@
 
 Constants (cited):
 * Johnson V zero point F0 = 3640 Jy (Bessell 1979, PASP 91, 589; Bessell, Castelli & Plez 1998),
-  fractional bandwidth dlambda/lambda = 0.16 (V: 88 nm FWHM at 550 nm);
-* apparent V magnitude of the Sun at 1 au: -26.74 (Allen's Astrophysical Quantities, 4th ed.);
+  fractional bandwidth dlambda/lambda = 0.16 (V: 88 nm FWHM at 550 nm); B: 4260 Jy, 0.22; R: 3080 Jy, 0.23
+  (same sources), used for the colour channels of a Bayer sensor;
+* apparent V magnitude of the Sun at 1 au: -26.74 (Allen's Astrophysical Quantities, 4th ed.), with the
+  solar colours B-V = 0.65 and V-R = 0.52 (ibid.) for B and R;
 * h = 6.62607015e-34 J s (SI, exact).
 
 Photon flux density of a magnitude-0 source in a band: N0 = F0 * (dlambda/lambda) / h
@@ -17,7 +19,11 @@ import math
 H_PLANCK = 6.62607015e-34
 JANSKY = 1e-26
 AU_M = 149_597_870_700.0
-BANDS = {"V": {"f0_jy": 3640.0, "dlambda_over_lambda": 0.16, "sun_mag": -26.74}}
+BANDS = {
+    "B": {"f0_jy": 4260.0, "dlambda_over_lambda": 0.22, "sun_mag": -26.74 + 0.65},
+    "V": {"f0_jy": 3640.0, "dlambda_over_lambda": 0.16, "sun_mag": -26.74},
+    "R": {"f0_jy": 3080.0, "dlambda_over_lambda": 0.23, "sun_mag": -26.74 - 0.52},
+}
 
 
 def zero_point_photon_flux(band: str = "V") -> float:

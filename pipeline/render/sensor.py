@@ -140,3 +140,19 @@ def noisy_electrons(mean_e: np.ndarray, sensor, exposure_s: float, rng: np.rando
     mean = mean_e + sensor.dark_current * exposure_s
     return shot_noise(mean, rng) + rng.normal(0.0, sensor.read_noise, mean.shape) if sensor.read_noise > 0 \
         else shot_noise(mean, rng)
+
+
+def bayer_factors(shape: tuple[int, int], sensor, instrument, sun_distance_m: float) -> np.ndarray:
+    """Per-pixel signal factor of an RGGB mosaic relative to the monochrome V-band chain.
+
+    A spectrally neutral surface reflects sunlight: the photon flux behind filter c scales as the Sun's
+    flux in band c (B, V, R) times the filter's QE, over the V flux times the monochrome QE.
+    """
+    from .photometry import solar_photon_flux
+
+    base = solar_photon_flux(sun_distance_m, "V") * instrument.quantum_efficiency
+    r, g, b = (solar_photon_flux(sun_distance_m, band) * qe / base
+               for band, qe in zip(("R", "V", "B"), sensor.qe_rgb))
+    factors = np.empty(shape)
+    factors[0::2, 0::2], factors[0::2, 1::2], factors[1::2, 0::2], factors[1::2, 1::2] = r, g, g, b
+    return factors

@@ -111,7 +111,20 @@ def _material(bpy, spec: dict):
         factor.operation = "DIVIDE"
         links.new(colour_in, factor.inputs[0])
         links.new(four.outputs[0], factor.inputs[1])
-        colour_in = factor.outputs[0]
+        # the factor exceeds 1 where both cosines are small; on camera rays that is the exact LS radiance
+        # (bounded by w/(4 pi)), but as the throughput of an indirect bounce it would gain energy and make
+        # fireflies: clamp it to 1 on all other rays
+        capped = nodes.new("ShaderNodeMath")
+        capped.operation = "MINIMUM"
+        capped.inputs[1].default_value = 1.0
+        links.new(factor.outputs[0], capped.inputs[0])
+        path = nodes.new("ShaderNodeLightPath")
+        mix = nodes.new("ShaderNodeMix")
+        mix.data_type = "FLOAT"
+        links.new(path.outputs["Is Camera Ray"], mix.inputs["Factor"])
+        links.new(capped.outputs[0], mix.inputs["A"])
+        links.new(factor.outputs[0], mix.inputs["B"])
+        colour_in = mix.outputs["Result"]
     rgb = nodes.new("ShaderNodeCombineColor")
     for channel in ("Red", "Green", "Blue"):
         links.new(colour_in, rgb.inputs[channel])
@@ -165,7 +178,10 @@ def _setup(bpy, job: dict):
     cyc.pixel_filter_type = "BOX"
     cyc.filter_width = 1.0
     cyc.use_animated_seed = False
-    cyc.sample_clamp_direct = cyc.sample_clamp_indirect = 0.0
+    cyc.sample_clamp_direct = 0.0
+    # an indirect sample cannot be brighter than the brightest surface: clamping there removes the
+    # fireflies the Lommel-Seeliger camera-ray factor would give to indirect light, without biasing direct light
+    cyc.sample_clamp_indirect = max(job["material"]["albedo"], 1e-3) / math.pi
     if spec.get("threads"):
         r.threads_mode, r.threads = "FIXED", int(spec["threads"])
     r.use_persistent_data = True

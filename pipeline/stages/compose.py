@@ -20,7 +20,7 @@ class ComposeStage(Stage):
 
     name = "compose"
     title = "Compose (sensor model)"
-    STAGE_VERSION = 1
+    STAGE_VERSION = 2
     depends_on = ("scene", "render")
 
     def __init__(self):
@@ -115,6 +115,11 @@ class ComposeStage(Stage):
             result.update(stars_drawn=int((~hidden).sum()), stars_hidden=int(hidden.sum()))
         if points is not None:
             expected = expected + convolve(points, kernel)
+        if sensor.color == "bayer_rggb":  # neutral surface and solar-coloured stars behind the RGGB filters
+            from ..render.sensor import bayer_factors
+
+            expected = expected * bayer_factors(expected.shape, sensor, inst, float(np.linalg.norm(a["body_r_m"][k])))
+            result["mosaic"] = "RGGB"
         smear = smear_kernel(a["jitter_rate_radps"][k], exposure, inst.focal_length / inst.pixel_pitch)
         if smear is not None:
             expected = convolve(expected, smear)
@@ -170,7 +175,14 @@ def _preview(noisy, model, arrays, k: int):
 
     from ..render.images import asinh_stretch
 
+    if model.sensor.color == "bayer_rggb":  # white-balanced for display; the science frame stays raw
+        from ..render.sensor import bayer_factors
+
+        noisy = noisy / bayer_factors(noisy.shape, model.sensor, model.instrument,
+                                      float(np.linalg.norm(arrays["body_r_m"][k])))
     img = (255 * asinh_stretch(np.maximum(noisy, 0), soft=0.05)).astype(np.uint8)
+    if model.sensor.color == "bayer_rggb":
+        img = cv2.cvtColor(img, cv2.COLOR_BayerBG2BGR)  # OpenCV names patterns by the second row: RGGB = "BG"
     if model.output.infobox:
         from ..timescales import astropy_time
 

@@ -45,7 +45,7 @@ class RenderStage(Stage):
 
     name = "render"
     title = "Render (Cycles)"
-    STAGE_VERSION = 3
+    STAGE_VERSION = 5
     depends_on = ("scene",)
 
     def __init__(self):
