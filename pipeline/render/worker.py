@@ -46,6 +46,27 @@ def _build_mesh(bpy, job: dict):
     return obj
 
 
+def _math(nodes, links, operation: str, *inputs):
+    """A Math node; each input is a constant or an output socket. Returns the node's output socket."""
+    node = nodes.new("ShaderNodeMath")
+    node.operation = operation
+    for i, value in enumerate(inputs):
+        if isinstance(value, (int, float)):
+            node.inputs[i].default_value = float(value)
+        else:
+            links.new(value, node.inputs[i])
+    return node.outputs[0]
+
+
+def _dot(nodes, links, a, b):
+    """Dot product of two vector sockets."""
+    node = nodes.new("ShaderNodeVectorMath")
+    node.operation = "DOT_PRODUCT"
+    links.new(a, node.inputs[0])
+    links.new(b, node.inputs[1])
+    return node.outputs["Value"]
+
+
 def _material(bpy, spec: dict):
     """Node material: Lambert / Oren-Nayar diffuse, or Lommel-Seeliger as a diffuse BSDF whose colour
     carries the factor albedo / (4 (mu0 + mu)) (exact for the directly sunlit term), times a seeded
@@ -66,68 +87,33 @@ def _material(bpy, spec: dict):
     noise.inputs["Scale"].default_value = 6.0
     noise.inputs["Detail"].default_value = 6.0
     links.new(coord.outputs["Object"], noise.inputs["Vector"])
-    tex = nodes.new("ShaderNodeMath")
-    tex.operation = "MULTIPLY_ADD"  # 1 + 2 v (noise - 0.5)
-    tex.inputs[1].default_value = 2.0 * spec.get("variation", 0.0)
-    tex.inputs[2].default_value = 1.0 - spec.get("variation", 0.0)
-    links.new(noise.outputs["Fac"], tex.inputs[0])
-    albedo = nodes.new("ShaderNodeMath")
-    albedo.operation = "MULTIPLY"
-    albedo.inputs[1].default_value = spec["albedo"]
-    links.new(tex.outputs[0], albedo.inputs[0])
-    colour_in = albedo.outputs[0]
+    variation = spec.get("variation", 0.0)
+    texture = _math(nodes, links, "MULTIPLY_ADD", noise.outputs["Fac"], 2.0 * variation, 1.0 - variation)
+    colour = _math(nodes, links, "MULTIPLY", texture, spec["albedo"])
     sun = None
     if spec["model"] == "lommel_seeliger":
         geom = nodes.new("ShaderNodeNewGeometry")
         sun = nodes.new("ShaderNodeCombineXYZ")  # Sun direction, updated per frame
-        mu0 = nodes.new("ShaderNodeVectorMath")
-        mu0.operation = "DOT_PRODUCT"
-        links.new(geom.outputs["Normal"], mu0.inputs[0])
-        links.new(sun.outputs[0], mu0.inputs[1])
-        mu = nodes.new("ShaderNodeVectorMath")
-        mu.operation = "DOT_PRODUCT"
-        links.new(geom.outputs["Normal"], mu.inputs[0])
-        links.new(geom.outputs["Incoming"], mu.inputs[1])
-        clamped = []
-        for cosine in (mu0, mu):  # facets seen or lit from behind contribute 0, never a tiny denominator
-            positive = nodes.new("ShaderNodeMath")
-            positive.operation = "MAXIMUM"
-            positive.inputs[1].default_value = 0.0
-            links.new(cosine.outputs["Value"], positive.inputs[0])
-            clamped.append(positive)
-        total = nodes.new("ShaderNodeMath")
-        total.operation = "ADD"
-        links.new(clamped[0].outputs[0], total.inputs[0])
-        links.new(clamped[1].outputs[0], total.inputs[1])
-        safe = nodes.new("ShaderNodeMath")
-        safe.operation = "MAXIMUM"
-        safe.inputs[1].default_value = 1e-3
-        links.new(total.outputs[0], safe.inputs[0])
-        four = nodes.new("ShaderNodeMath")
-        four.operation = "MULTIPLY"
-        four.inputs[1].default_value = 4.0
-        links.new(safe.outputs[0], four.inputs[0])
-        factor = nodes.new("ShaderNodeMath")
-        factor.operation = "DIVIDE"
-        links.new(colour_in, factor.inputs[0])
-        links.new(four.outputs[0], factor.inputs[1])
+        # facets seen or lit from behind contribute 0, never a tiny denominator
+        mu0 = _math(nodes, links, "MAXIMUM", _dot(nodes, links, geom.outputs["Normal"], sun.outputs[0]), 0.0)
+        mu = _math(nodes, links, "MAXIMUM", _dot(nodes, links, geom.outputs["Normal"], geom.outputs["Incoming"]), 0.0)
+        denominator = _math(nodes, links, "MULTIPLY", _math(nodes, links, "MAXIMUM",
+                                                              _math(nodes, links, "ADD", mu0, mu), 1e-3), 4.0)
+        factor = _math(nodes, links, "DIVIDE", colour, denominator)
         # the factor exceeds 1 where both cosines are small; on camera rays that is the exact LS radiance
         # (bounded by w/(4 pi)), but as the throughput of an indirect bounce it would gain energy and make
         # fireflies: clamp it to 1 on all other rays
-        capped = nodes.new("ShaderNodeMath")
-        capped.operation = "MINIMUM"
-        capped.inputs[1].default_value = 1.0
-        links.new(factor.outputs[0], capped.inputs[0])
+        capped = _math(nodes, links, "MINIMUM", factor, 1.0)
         path = nodes.new("ShaderNodeLightPath")
         mix = nodes.new("ShaderNodeMix")
         mix.data_type = "FLOAT"
         links.new(path.outputs["Is Camera Ray"], mix.inputs["Factor"])
-        links.new(capped.outputs[0], mix.inputs["A"])
-        links.new(factor.outputs[0], mix.inputs["B"])
-        colour_in = mix.outputs["Result"]
+        links.new(capped, mix.inputs["A"])
+        links.new(factor, mix.inputs["B"])
+        colour = mix.outputs["Result"]
     rgb = nodes.new("ShaderNodeCombineColor")
     for channel in ("Red", "Green", "Blue"):
-        links.new(colour_in, rgb.inputs[channel])
+        links.new(colour, rgb.inputs[channel])
     links.new(rgb.outputs["Color"], bsdf.inputs["Color"])
     return mat, sun
 
