@@ -44,7 +44,7 @@ class RenderStage(Stage):
     """Physically based frames with Blender Cycles."""
 
     name = "render"
-    title = "Render (Cycles)"
+    title = "Render"
     STAGE_VERSION = 5
     depends_on = ("scene",)
 
@@ -79,9 +79,6 @@ class RenderStage(Stage):
 
             from ..render.job import auto_samples, frame_specs, model_albedo
 
-            if ctx.model.render.engine != "cycles":
-                raise ValueError(f"render.engine = {ctx.model.render.engine!r} is not available in this version "
-                                 "(only 'cycles')")
             scene = ctx.upstream["scene"]
             arrays = dict(np.load(scene.file("frames.npz")))
             verts, faces = read_ply_mesh(scene.file("truth.ply"))
@@ -122,6 +119,10 @@ class RenderStage(Stage):
         from ..jobs import run_process
 
         prep = self._prepare(ctx)
+        if ctx.model.render.engine == "quicklook":
+            from ..render.quicklook_frames import render_chunk
+
+            return render_chunk(ctx, prep, items, commit, fail)
         pending = list(items)
         errors: dict[str, str] = {}
         for attempt in (1, 2):
@@ -178,7 +179,7 @@ class RenderStage(Stage):
         inst = ctx.model.instrument
         area = [((c[2] - c[0]) * (c[3] - c[1])) / (inst.width * inst.height) for c in crops]
         check = None
-        if ctx.model.render.noise_check:
+        if ctx.model.render.noise_check and ctx.model.render.engine == "cycles":
             from ..render.noise_check import measure
 
             ctx.progress.message(self.name, "render noise check")
@@ -193,7 +194,11 @@ class RenderStage(Stage):
             "rendered_area_fraction_mean": sum(area) / len(area) if area else 1.0,
             "denoised": bool(ctx.model.render.denoise),
             "device": prep.get("device_used", "not reported"),
-            "note": "denoising alters noise statistics" if ctx.model.render.denoise else "",
+            "note": ("quick-look engine (OpenGL): direct light only, no albedo texture; measured against Cycles "
+                     "(tests/test_quicklook.py): silhouette IoU >= 0.99, mean error over lit pixels <= 5 %, "
+                     "integrated flux <= 2 % for Lambert" if ctx.model.render.engine == "quicklook" else
+                     "denoising alters noise statistics" if ctx.model.render.denoise else ""),
+            "engine": ctx.model.render.engine,
         }
 
     def report(self, ctx: StageContext, entry) -> list[tuple[str, str]]:

@@ -1,0 +1,76 @@
+"""Quick-look speed (frames per second) at 512^2 and 1024^2 for 50k, 200k and 1M triangles on this
+machine's GL (llvmpipe here), with supersampling 1 and 2, against Cycles (16 spp) on the same frame for
+the 200k mesh, plus the agreement with Cycles per phase angle. Prints a table and writes JSON.
+
+Usage: ``python benchmarks/bench_quicklook.py [--out build/bench/quicklook.json]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tests"))
+
+from pipeline.render.quicklook import QuickLookFrame, QuickLookRenderer  # noqa: E402
+from pipeline.scene.shapes import procedural_shape  # noqa: E402
+from render_helpers import camera_looking_along_y, run_job, sun_at_phase  # noqa: E402
+from test_quicklook import agreement  # noqa: E402
+
+LEVELS = {"50k": 6, "200k": 7, "1M": 8}  # icosphere faces: 81 920, 327 680, 1 310 720
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--out", default=str(ROOT / "build" / "bench" / "quicklook.json"))
+    args = parser.parse_args()
+    rows = []
+    tmp = Path(tempfile.mkdtemp(prefix="sispo-ql-"))
+    for label, level in LEVELS.items():
+        shape = procedural_shape(1000.0, (0.9, 0.8), seed=3, subdivisions=level, craters=80)
+        renderer = QuickLookRenderer(shape.vertices, shape.faces)
+        for size in (512, 1024):
+            focal = 1e4  # the focal length of tests/render_helpers (10 um pixels, 100 mm)
+            pos, R = camera_looking_along_y(1000.0 * focal / (size / 2))  # the 1 km body spans half the width
+            frame = QuickLookFrame(np.array(pos), np.array(R), np.array(sun_at_phase(40)))
+            for ss in (1, 2):
+                renderer.render(frame, size, size, focal, size / 2, size / 2, supersample=ss)  # warm-up
+                n, start = 0, time.perf_counter()
+                while time.perf_counter() - start < 2.0:
+                    renderer.render(frame, size, size, focal, size / 2, size / 2, supersample=ss)
+                    n += 1
+                fps = n / (time.perf_counter() - start)
+                row = {"triangles": int(renderer.triangles), "mesh": label, "size": size, "supersample": ss, "fps": fps}
+                if label == "200k" and ss == 2:
+                    job = [{"cam_pos_m": frame.cam_pos_m.tolist(), "R_body_from_cam": R, "sun_dir": sun_at_phase(40)}]
+                    t = time.perf_counter()
+                    cyc = run_job(tmp / f"c{size}", shape.vertices, shape.faces, job, size=size, samples=16)[0]
+                    row["cycles_16spp_s"] = time.perf_counter() - t  # includes ~1 s worker start and BVH build
+                    rad, al = renderer.render(frame, size, size, focal, size / 2, size / 2, supersample=ss)
+                    row["agreement_vs_cycles"] = agreement(rad, al, cyc)
+                rows.append(row)
+        renderer.release()
+    print(f"{'mesh':<6} {'triangles':>10} {'size':>6} {'ss':>3} {'fps':>8} {'Cycles 16 spp [s]':>18}")
+    for r in rows:
+        cyc = f"{r['cycles_16spp_s']:.1f}" if "cycles_16spp_s" in r else ""
+        print(f"{r['mesh']:<6} {r['triangles']:>10} {r['size']:>6} {r['supersample']:>3} {r['fps']:8.1f} {cyc:>18}")
+    for r in rows:
+        if "agreement_vs_cycles" in r:
+            print(f"agreement at {r['size']}^2 (200k, phase 40 deg):", {k: round(v, 4) for k, v in r["agreement_vs_cycles"].items()})
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps({"rows": rows}, indent=1, default=float))
+    print(f"wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
