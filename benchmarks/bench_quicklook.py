@@ -58,10 +58,24 @@ def main() -> int:
                     row["agreement_vs_cycles"] = agreement(rad, al, cyc)
                 rows.append(row)
         renderer.release()
-    print(f"{'mesh':<6} {'triangles':>10} {'size':>6} {'ss':>3} {'fps':>8} {'Cycles 16 spp [s]':>18}")
+    # level of detail: the 1M mesh decimated for a preview, at 1024^2
+    shape = procedural_shape(1000.0, (0.9, 0.8), seed=3, subdivisions=8, craters=80)
+    for target in (100_000, 50_000):
+        renderer = QuickLookRenderer(shape.vertices, shape.faces, max_triangles=target)
+        pos, R = camera_looking_along_y(1000.0 * 1e4 / 512)
+        frame = QuickLookFrame(np.array(pos), np.array(R), np.array(sun_at_phase(40)))
+        renderer.render(frame, 1024, 1024, 1e4, 512, 512, supersample=1)
+        n, start = 0, time.perf_counter()
+        while time.perf_counter() - start < 2.0:
+            renderer.render(frame, 1024, 1024, 1e4, 512, 512, supersample=1)
+            n += 1
+        rows.append({"triangles": int(renderer.triangles), "mesh": f"1M->LOD", "size": 1024, "supersample": 1,
+                     "fps": n / (time.perf_counter() - start), "note": renderer.lod_note})
+        renderer.release()
+    print(f"{'mesh':<8} {'triangles':>10} {'size':>6} {'ss':>3} {'fps':>8} {'Cycles 16 spp [s]':>18}")
     for r in rows:
         cyc = f"{r['cycles_16spp_s']:.1f}" if "cycles_16spp_s" in r else ""
-        print(f"{r['mesh']:<6} {r['triangles']:>10} {r['size']:>6} {r['supersample']:>3} {r['fps']:8.1f} {cyc:>18}")
+        print(f"{r['mesh']:<8} {r['triangles']:>10} {r['size']:>6} {r['supersample']:>3} {r['fps']:8.1f} {cyc:>18}")
     for r in rows:
         if "agreement_vs_cycles" in r:
             print(f"agreement at {r['size']}^2 (200k, phase 40 deg):", {k: round(v, 4) for k, v in r["agreement_vs_cycles"].items()})

@@ -98,3 +98,18 @@ def test_service_latest_request_wins():
     service.close()
     assert last[0].shape == (256, 256)
     assert sum(fu.cancelled() for fu in futures[:-1]) >= 10  # scrubbing did not pile up work
+
+
+def test_level_of_detail_decimation_keeps_the_silhouette(scene):
+    from pipeline.render.quicklook import decimate
+
+    v, f, pos, R, phases, cycles, renderer = scene
+    dv, df = decimate(v, f, 20_000)
+    assert len(df) < 0.4 * len(f) and len(df) > 5_000
+    light = QuickLookRenderer(v, f, max_triangles=20_000)
+    assert "decimated" in light.lod_note
+    rad, al = light.render(QuickLookFrame(np.array(pos), np.array(R), np.array(sun_at_phase(45))), SIZE, SIZE,
+                           FOCAL_PX, SIZE / 2, SIZE / 2, "lambert", 1.0, supersample=4)
+    light.release()
+    m = agreement(rad, al, cycles[1])
+    assert m["iou"] >= 0.98 and abs(m["flux"]) <= 0.03, m

@@ -148,14 +148,49 @@ def _ortho_light(sun_dir: np.ndarray, radius: float) -> np.ndarray:
     return proj @ view
 
 
+def decimate(vertices: np.ndarray, faces: np.ndarray, target_faces: int) -> tuple[np.ndarray, np.ndarray]:
+    """Vertex-clustering decimation (Rossignac & Borrel 1993) to about ``target_faces`` triangles.
+
+    Vertices are merged per cubic cell (cell size from the mean edge length and the reduction wanted);
+    collapsed and duplicate faces are dropped. Good enough for previews, where facets below a pixel are
+    invisible anyway.
+    """
+    vertices, faces = np.asarray(vertices, dtype=np.float64), np.asarray(faces)
+    if len(faces) <= target_faces:
+        return vertices, faces
+    edges = np.linalg.norm(vertices[faces[:, 0]] - vertices[faces[:, 1]], axis=1)
+    cell = float(edges.mean()) * math.sqrt(len(faces) / max(target_faces, 1))
+    keys = np.floor(vertices / cell).astype(np.int64)
+    _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+    inverse = inverse.ravel()
+    merged = np.zeros((counts.size, 3))
+    np.add.at(merged, inverse, vertices)
+    merged /= counts[:, None]
+    new = inverse[faces]
+    keep = (new[:, 0] != new[:, 1]) & (new[:, 1] != new[:, 2]) & (new[:, 0] != new[:, 2])
+    new = new[keep]
+    _, first = np.unique(np.sort(new, axis=1), axis=0, return_index=True)
+    return merged, new[np.sort(first)]
+
+
 class QuickLookRenderer:
-    """An offscreen renderer bound to the thread that creates it."""
+    """An offscreen renderer bound to the thread that creates it.
+
+    ``max_triangles`` sets a level of detail: a heavier mesh is decimated for the preview and
+    :attr:`lod_note` says so.
+    """
 
     MODELS = {"lambert": 0, "lommel_seeliger": 1, "oren_nayar": 2}
 
-    def __init__(self, vertices_m: np.ndarray, faces: np.ndarray, shadow_size: int = 2048):
+    def __init__(self, vertices_m: np.ndarray, faces: np.ndarray, shadow_size: int = 2048,
+                 max_triangles: int | None = None):
         import moderngl
 
+        self.lod_note = ""
+        if max_triangles is not None and len(faces) > max_triangles:
+            original = len(faces)
+            vertices_m, faces = decimate(vertices_m, faces, max_triangles)
+            self.lod_note = f"preview uses a decimated copy: {len(faces)} of {original} triangles"
         self.ctx = moderngl.create_standalone_context(backend="egl")
         verts = np.asarray(vertices_m, dtype=np.float64)
         self.unit = float(np.linalg.norm(verts, axis=1).max())  # scene unit: the body's largest radius
