@@ -10,20 +10,25 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from PySide6.QtCore import Qt
-from PySide6.QtWidgets import (QApplication, QFileDialog, QLabel, QMainWindow, QMessageBox, QTableWidget,
-                               QTableWidgetItem, QVBoxLayout, QWidget)
+import threading
+
+from PySide6.QtCore import Qt, Signal
+from PySide6.QtWidgets import (QApplication, QFileDialog, QHBoxLayout, QLabel, QMainWindow, QMessageBox,
+                               QTableWidget, QTableWidgetItem, QVBoxLayout, QWidget)
 
 from pipeline.project import ProjectError, load_project
+from viewer.quicklook_widget import QuickLookWidget
 
 
 class MainWindow(QMainWindow):
-    """Project overview window."""
+    """Project overview window with a live quick-look preview of the camera."""
+
+    scene_ready = Signal(object)
 
     def __init__(self, project_path: str | None = None):
         super().__init__()
         self.setWindowTitle("SISPO Studio")
-        self.resize(900, 600)
+        self.resize(1280, 640)
         self.project = None
         self.banner = QLabel()
         self.banner.setWordWrap(True)
@@ -32,13 +37,19 @@ class MainWindow(QMainWindow):
         self.table.setHorizontalHeaderLabels(["field", "value (as written)"])
         self.table.horizontalHeader().setStretchLastSection(True)
         self.table.verticalHeader().setVisible(False)
-        note = QLabel("This build shows the project; run it headless with <code>sispo --batch PROJECT.sispo</code>. "
-                      "The interactive editor, 3D view and result tabs are not in this version yet.")
+        note = QLabel("This build shows the project and a live camera preview; run it headless with "
+                      "<code>sispo --batch PROJECT.sispo</code>. The editor, 3D view and result tabs are not in "
+                      "this version yet.")
         note.setWordWrap(True)
+        self.preview = QuickLookWidget()
+        self.scene_ready.connect(self._on_scene_ready, Qt.QueuedConnection)
         central = QWidget()
         layout = QVBoxLayout(central)
         layout.addWidget(self.banner)
-        layout.addWidget(self.table, 1)
+        row = QHBoxLayout()
+        row.addWidget(self.table, 1)
+        row.addWidget(self.preview, 1)
+        layout.addLayout(row, 1)
         layout.addWidget(note)
         self.setCentralWidget(central)
         menu = self.menuBar().addMenu("&File")
@@ -79,7 +90,33 @@ class MainWindow(QMainWindow):
             self.table.setItem(i, 0, QTableWidgetItem(field))
             self.table.setItem(i, 1, QTableWidgetItem(value))
         self.table.resizeColumnToContents(0)
+        self.preview.facts.setText("computing the scene and truth shape...")
+        threading.Thread(target=self._compute_scene, args=(project,), daemon=True).start()
         return True
+
+    def _compute_scene(self, project) -> None:
+        """Scene geometry and truth mesh off the GUI thread; the result comes back by a queued signal."""
+        try:
+            from pipeline.scene.compute import build_scene
+            from pipeline.scene.shapes import build_truth
+
+            table = build_scene(project.model)
+            truth = build_truth(project.model.body, project.directory, float(table.arrays["gsd_m"].min()))
+            self.scene_ready.emit((project, table.arrays, truth))
+        except Exception as exc:  # shown in the preview pane, never a crash
+            self.scene_ready.emit(exc)
+
+    def _on_scene_ready(self, payload) -> None:
+        if isinstance(payload, Exception):
+            self.preview.facts.setText(f"preview unavailable: {payload}")
+            return
+        project, arrays, truth = payload
+        if project is self.project:
+            self.preview.set_scene(arrays, truth.vertices, truth.faces, project.model)
+
+    def closeEvent(self, event) -> None:  # noqa: N802 (Qt naming)
+        self.preview.close_service()
+        super().closeEvent(event)
 
 
 def run_gui(project_path: str | None = None) -> int:

@@ -50,12 +50,17 @@ def main() -> int:
                 fps = n / (time.perf_counter() - start)
                 row = {"triangles": int(renderer.triangles), "mesh": label, "size": size, "supersample": ss, "fps": fps}
                 if label == "200k" and ss == 2:
-                    job = [{"cam_pos_m": frame.cam_pos_m.tolist(), "R_body_from_cam": R, "sun_dir": sun_at_phase(40)}]
+                    phases = (0, 45, 90)
+                    job = [{"cam_pos_m": frame.cam_pos_m.tolist(), "R_body_from_cam": R, "sun_dir": sun_at_phase(a)}
+                           for a in phases]
                     t = time.perf_counter()
-                    cyc = run_job(tmp / f"c{size}", shape.vertices, shape.faces, job, size=size, samples=16)[0]
-                    row["cycles_16spp_s"] = time.perf_counter() - t  # includes ~1 s worker start and BVH build
-                    rad, al = renderer.render(frame, size, size, focal, size / 2, size / 2, supersample=ss)
-                    row["agreement_vs_cycles"] = agreement(rad, al, cyc)
+                    cycles = run_job(tmp / f"c{size}", shape.vertices, shape.faces, job, size=size, samples=16)
+                    row["cycles_16spp_s"] = (time.perf_counter() - t) / len(phases)  # incl. worker start, BVH
+                    row["agreement_vs_cycles"] = {}
+                    for a, cyc in zip(phases, cycles):
+                        f_a = QuickLookFrame(frame.cam_pos_m, frame.R_body_from_cam, np.array(sun_at_phase(a)))
+                        rad, al = renderer.render(f_a, size, size, focal, size / 2, size / 2, supersample=ss)
+                        row["agreement_vs_cycles"][f"phase {a} deg"] = agreement(rad, al, cyc)
                 rows.append(row)
         renderer.release()
     # level of detail: the 1M mesh decimated for a preview, at 1024^2
@@ -77,8 +82,9 @@ def main() -> int:
         cyc = f"{r['cycles_16spp_s']:.1f}" if "cycles_16spp_s" in r else ""
         print(f"{r['mesh']:<8} {r['triangles']:>10} {r['size']:>6} {r['supersample']:>3} {r['fps']:8.1f} {cyc:>18}")
     for r in rows:
-        if "agreement_vs_cycles" in r:
-            print(f"agreement at {r['size']}^2 (200k, phase 40 deg):", {k: round(v, 4) for k, v in r["agreement_vs_cycles"].items()})
+        for phase, m in r.get("agreement_vs_cycles", {}).items():
+            print(f"agreement {r['size']}^2, 200k, {phase}: IoU {m['iou']:.4f}, mean {100 * m['mean']:.2f} %, "
+                  f"p95 {100 * m['p95']:.2f} %, flux {100 * m['flux']:+.2f} %")
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps({"rows": rows}, indent=1, default=float))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 pytest.importorskip("PySide6")
@@ -59,3 +60,19 @@ def test_sispo_command_opens_the_window(tmp_path):
     _, err = proc.communicate(timeout=10)
     assert alive, err
     assert "Traceback" not in err
+
+
+def test_live_preview_follows_the_slider(qtbot):
+    """Open the quick example, wait for the preview, scrub, and the image changes (screenshot saved)."""
+    win = MainWindow(str(EXAMPLES / "quick.sispo"))
+    qtbot.addWidget(win)
+    win.show()
+    qtbot.waitUntil(lambda: win.preview.last_image is not None, timeout=60000)
+    first = win.preview.last_image.copy()
+    shot = win.grab()
+    shot.save(str(artifacts_dir() / "main_window_preview.png"))
+    win.preview.slider.setValue(0)
+    qtbot.waitUntil(lambda: win.preview.shown_frame == 0, timeout=30000)
+    assert not np.array_equal(first, win.preview.last_image)
+    assert "distance" in win.preview.facts.text()
+    win.close()

@@ -113,3 +113,46 @@ def test_level_of_detail_decimation_keeps_the_silhouette(scene):
     light.release()
     m = agreement(rad, al, cycles[1])
     assert m["iou"] >= 0.98 and abs(m["flux"]) <= 0.03, m
+
+
+def test_didymos_example_preview_at_closest_approach_matches_cycles(tmp_path):
+    """The Didymos example (reduced to 256 px wide, same field of view), frame at closest approach."""
+    import json
+
+    from pipeline.batch import run_batch
+    from pipeline.project import load_project
+    from pipeline.render.images import full_frame
+    from pipeline.cache import Cache
+
+    from conftest import EXAMPLES
+
+    base = load_project(EXAMPLES / "didymos_flyby.sispo")
+    scale = base.model.instrument.width / 256
+    path = tmp_path / "d.sispo"
+    base.with_changes({"instrument.width": 256, "instrument.height": 214, "sampling.frames": 1,
+                       "instrument.pixel_pitch": f"{base.model.instrument.pixel_pitch * scale * 1e6!r} um",
+                       "body.max_faces": 82000, "body.albedo_variation": 0.0, "render.samples": 64,
+                       "render.max_bounces": 0, "render.noise_check": False, "stars.enabled": False}).save(path)
+    outcome = run_batch(path, cache_dir=tmp_path / "c", out_dir=tmp_path / "o", stages=["render"])
+    assert outcome.status == "ok", outcome.runs[0].error
+    records = {r.name: r for r in outcome.runs[0].records}
+    cache = Cache(tmp_path / "c")
+    inst = load_project(path).model.instrument
+    cyc_rad, cyc_alpha = full_frame(cache.get(records["render"].entry.meta["items"]["f0000"]), inst.width, inst.height)
+    from pipeline.stages.render import RenderStage, read_ply_mesh
+
+    verts, faces = read_ply_mesh(records["scene"].entry.file("truth.ply"))
+    frames = np.load(records["scene"].entry.file("frames.npz"))
+    R = frames["R_cam_from_body"][0]
+    ql = QuickLookRenderer(verts, faces)
+    from pipeline.render.job import model_albedo
+
+    model = load_project(path).model
+    rad, al = ql.render(QuickLookFrame(frames["cam_pos_body_m"][0], R.T, frames["sun_dir_body"][0]), inst.width,
+                        inst.height, inst.focal_length / inst.pixel_pitch, inst.width / 2, inst.height / 2,
+                        model.body.reflectance, model_albedo(model.body), supersample=4)
+    ql.release()
+    m = agreement(rad, al, np.dstack([cyc_rad, cyc_rad, cyc_rad, cyc_alpha]))
+    assert m["iou"] >= 0.99 and m["mean"] <= 0.05 and abs(m["flux"]) <= 0.02, m
+    (tmp_path / "m.json").write_text(json.dumps(m))
+    print("didymos CA agreement", m)

@@ -267,7 +267,8 @@ class QuickLookService:
     cancelled (its future gets ``cancelled()``), so scrubbing a timeline never piles up work.
     """
 
-    def __init__(self, vertices_m: np.ndarray, faces: np.ndarray):
+    def __init__(self, vertices_m: np.ndarray, faces: np.ndarray, **renderer_options):
+        self._options = renderer_options
         self._pending: tuple[Future, tuple, dict] | None = None
         self._cond = threading.Condition()
         self._stop = False
@@ -278,7 +279,7 @@ class QuickLookService:
 
     def _loop(self, vertices_m, faces) -> None:
         try:
-            renderer = QuickLookRenderer(vertices_m, faces)
+            renderer = QuickLookRenderer(vertices_m, faces, **self._options)
         except Exception as exc:  # reported to the constructor
             self._ready.set_exception(exc)
             return
