@@ -102,9 +102,13 @@ class MainWindow(QMainWindow):
 
             table = build_scene(project.model)
             truth = build_truth(project.model.body, project.directory, float(table.arrays["gsd_m"].min()))
-            self.scene_ready.emit((project, table.arrays, truth))
+            payload = (project, table.arrays, truth)
         except Exception as exc:  # shown in the preview pane, never a crash
-            self.scene_ready.emit(exc)
+            payload = exc
+        try:
+            self.scene_ready.emit(payload)
+        except RuntimeError:  # the window was closed while the scene was computed
+            pass
 
     def _on_scene_ready(self, payload) -> None:
         if isinstance(payload, Exception):
