@@ -76,3 +76,28 @@ def test_live_preview_follows_the_slider(qtbot):
     assert not np.array_equal(first, win.preview.last_image)
     assert "distance" in win.preview.facts.text()
     win.close()
+
+
+def test_quicklook_service_beside_qt_and_vtk(qtbot):
+    """A VTK render window (GLX, main thread), a Qt widget and the EGL quick-look thread in one process."""
+    import pyvista as pv
+
+    from pipeline.render.quicklook import QuickLookFrame, QuickLookService
+    from pipeline.scene.shapes import procedural_shape
+
+    shape = procedural_shape(1000.0, (0.9, 0.8), seed=2, subdivisions=4)
+    plotter = pv.Plotter(off_screen=True, window_size=(200, 150))
+    plotter.set_background("black")
+    plotter.add_mesh(pv.Sphere(), color="red")
+    before = plotter.screenshot(return_img=True)
+    service = QuickLookService(shape.vertices, shape.faces)
+    R = np.column_stack([[1, 0, 0], [0, 0, -1], [0, 1, 0]])
+    rad, alpha = service.submit(QuickLookFrame(np.array([0.0, -2e4, 0.0]), R, np.array([0.0, -1.0, 0.0])),
+                                64, 64, 1000.0, 32, 32).result(timeout=30)
+    plotter.add_mesh(pv.Cube(center=(2, 0, 0)), color="blue")
+    plotter.reset_camera()
+    after = plotter.screenshot(return_img=True)  # VTK still renders after the EGL context was made
+    service.close()
+    plotter.close()
+    assert alpha.sum() > 50 and rad.max() > 0
+    assert before.shape == after.shape and not np.array_equal(before, after) and after[..., 2].max() > 0
