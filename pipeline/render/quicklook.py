@@ -3,7 +3,8 @@
 Same camera, same truth mesh, same reflectance laws and the same radiometric unit as the Cycles EXR
 (radiance per unit solar irradiance, sr^-1), plus alpha:
 
-* flat facets (per-face normals, as the truth mesh is flat-shaded in Cycles);
+* flat facets (normals from screen-space derivatives on an indexed mesh, as the truth mesh is
+  flat-shaded in Cycles);
 * Lambert rho mu0 / pi, Lommel-Seeliger w mu0 / (4 pi (mu0 + mu)), Oren-Nayar (qualitative model of
   Oren & Nayar 1994 with sigma = roughness * pi/2);
 * self-shadowing from an orthographic shadow map along the Sun direction, fitted to the body;
@@ -32,13 +33,10 @@ _VERTEX = """
 uniform mat4 mvp;
 uniform mat4 light_mvp;
 in vec3 in_pos;
-in vec3 in_normal;
 out vec3 v_pos;
-out vec3 v_normal;
 out vec4 v_light;
 void main() {
     v_pos = in_pos;
-    v_normal = in_normal;
     v_light = light_mvp * vec4(in_pos, 1.0);
     gl_Position = mvp * vec4(in_pos, 1.0);
 }
@@ -54,13 +52,15 @@ uniform int model;  // 0 Lambert, 1 Lommel-Seeliger, 2 Oren-Nayar
 uniform sampler2D shadow_map;
 uniform float shadow_bias;
 in vec3 v_pos;
-in vec3 v_normal;
 in vec4 v_light;
 out vec4 f_colour;
 const float PI = 3.14159265358979;
 void main() {
-    vec3 n = normalize(v_normal);
+    // flat facet normal from screen-space derivatives (indexed mesh, no per-face vertex copies);
+    // a visible facet of a closed mesh faces the camera
     vec3 view = normalize(cam_pos - v_pos);
+    vec3 n = normalize(cross(dFdx(v_pos), dFdy(v_pos)));
+    if (dot(n, view) < 0.0) n = -n;
     float mu0 = dot(n, sun_dir);
     float mu = max(dot(n, view), 0.0);
     float radiance = 0.0;
@@ -194,16 +194,13 @@ class QuickLookRenderer:
         self.ctx = moderngl.create_standalone_context(backend="egl")
         verts = np.asarray(vertices_m, dtype=np.float64)
         self.unit = float(np.linalg.norm(verts, axis=1).max())  # scene unit: the body's largest radius
-        tri = verts[np.asarray(faces)] / self.unit  # (m, 3, 3), float64 until here
-        normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-        normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-300)
-        data = np.concatenate([tri, np.repeat(normals[:, None, :], 3, axis=1)], axis=2).astype("f4")
         self.triangles = len(faces)
-        self.vbo = self.ctx.buffer(data.tobytes())
+        self.vbo = self.ctx.buffer((verts / self.unit).astype("f4").tobytes())  # scaled in float64 first
+        self.ibo = self.ctx.buffer(np.asarray(faces, dtype="u4").tobytes())
         self.prog = self.ctx.program(vertex_shader=_VERTEX, fragment_shader=_FRAGMENT)
         self.depth_prog = self.ctx.program(vertex_shader=_DEPTH_VERTEX, fragment_shader=_DEPTH_FRAGMENT)
-        self.vao = self.ctx.vertex_array(self.prog, [(self.vbo, "3f 3f", "in_pos", "in_normal")])
-        self.depth_vao = self.ctx.vertex_array(self.depth_prog, [(self.vbo, "3f 12x", "in_pos")])
+        self.vao = self.ctx.vertex_array(self.prog, [(self.vbo, "3f", "in_pos")], self.ibo)
+        self.depth_vao = self.ctx.vertex_array(self.depth_prog, [(self.vbo, "3f", "in_pos")], self.ibo)
         self.shadow_tex = self.ctx.depth_texture((shadow_size, shadow_size))
         self.shadow_tex.compare_func = ""
         self.shadow_fbo = self.ctx.framebuffer(depth_attachment=self.shadow_tex)
