@@ -62,6 +62,7 @@ class StageContext:
     token: CancelToken
     jobs: int = 1
     refs: dict[str, str] = field(default_factory=dict)
+    inputs: dict[str, str] = field(default_factory=dict)  # input role -> content hash (computed once)
 
     @property
     def model(self):
@@ -127,6 +128,9 @@ class Stage:
         """Compute (or combine items) into ``folder``; return a JSON-native result."""
         return {"items": len(items)}
 
+    def release(self, ctx: StageContext) -> None:
+        """Free what the stage kept for this run (memory, temporary inputs); called after every run."""
+
     def report(self, ctx: StageContext, entry: Entry) -> list[tuple[str, str]]:
         """Report sections ``(heading, html)`` for this stage's result."""
         return []
@@ -189,14 +193,20 @@ class Graph:
         return [n for n in self.stages if n in need]
 
 
-def compute_key(stage: Stage, project, upstream: dict[str, str]) -> str:
-    """The cache key of ``stage`` for ``project`` given upstream keys."""
-    inputs = {role: sha256_file(path) for role, path in stage.input_files(project).items()}
+def input_hashes(stage: Stage, project) -> dict[str, str]:
+    """Content hashes of the stage's input files by role."""
+    return {role: sha256_file(path) for role, path in stage.input_files(project).items()}
+
+
+def compute_key(stage: Stage, project, upstream: dict[str, str],
+                inputs: dict[str, str] | None = None) -> str:
+    """The cache key of ``stage`` for ``project`` given upstream keys (and input hashes, if known)."""
+    inputs = input_hashes(stage, project) if inputs is None else inputs
     return stage_key(stage.name, stage.STAGE_VERSION, stage.params(project.model), upstream, inputs)
 
 
-def _run_items(stage: Stage, ctx: StageContext, record: StageRecord, force: bool) -> dict[str, Entry]:
-    items = stage.items(ctx) or []
+def _run_items(stage: Stage, ctx: StageContext, record: StageRecord, force: bool,
+               items: list[str]) -> dict[str, Entry]:
     record.items_total = len(items)
     ctx.progress.start(stage.name, total=len(items), message=stage.title)
     done: dict[str, Entry] = {}
@@ -257,8 +267,9 @@ def run_stage(stage: Stage, project, cache: Cache, upstream: dict[str, Entry], p
     """Run (or reuse) one stage; fills and returns ``record`` with ``entry`` set on success."""
     record = record if record is not None else StageRecord(stage.name)
     started = time.monotonic()
-    record.key = compute_key(stage, project, {name: e.key for name, e in upstream.items()})
-    ctx = StageContext(project, cache, record.key, upstream, progress, token, jobs)
+    inputs = input_hashes(stage, project)
+    record.key = compute_key(stage, project, {name: e.key for name, e in upstream.items()}, inputs)
+    ctx = StageContext(project, cache, record.key, upstream, progress, token, jobs, inputs=inputs)
     if force:
         cache.drop(record.key)  # --force replaces the entry instead of keeping the first one written
     cached = None if force else cache.get(record.key)
@@ -271,9 +282,12 @@ def run_stage(stage: Stage, project, cache: Cache, upstream: dict[str, Entry], p
         record.seconds = time.monotonic() - started
         return record
     try:
-        item_entries = _run_items(stage, ctx, record, force) if stage.items(ctx) is not None else {}
-        if not item_entries and stage.items(ctx) is None:
+        items = stage.items(ctx)
+        if items is None:
+            item_entries = {}
             progress.start(stage.name, total=1, message=stage.title)
+        else:
+            item_entries = _run_items(stage, ctx, record, force, items)
         token.check()
         with cache.writer(record.key, {"stage": stage.name, "version": stage.STAGE_VERSION,
                                        "params": stage.params(project.model),
@@ -283,7 +297,7 @@ def run_stage(stage: Stage, project, cache: Cache, upstream: dict[str, Entry], p
             writer.refs = dict(ctx.refs)  # sub-results the stage cached on its own stay referenced for gc
         record.entry = cache.get(record.key)
         record.status = "done"
-        if stage.items(ctx) is None:
+        if items is None:
             progress.advance(stage.name)
         progress.finish(stage.name, "done")
     except Cancelled:
@@ -299,6 +313,7 @@ def run_stage(stage: Stage, project, cache: Cache, upstream: dict[str, Entry], p
         progress.finish(stage.name, "failed")
         raise StageFailed(stage.name, record.error, traceback.format_exc()) from exc
     finally:
+        stage.release(ctx)
         record.seconds = time.monotonic() - started
     return record
 

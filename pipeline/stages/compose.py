@@ -55,6 +55,11 @@ class ComposeStage(Stage):
                 self._cache[ctx.key] = {"arrays": arrays, "stars": stars}
             return self._cache[ctx.key]
 
+    def release(self, ctx: StageContext) -> None:
+        """Drop this run's loaded scene arrays."""
+        with self._lock:
+            self._cache.pop(ctx.key, None)
+
     def run_item(self, ctx: StageContext, item: str, folder: Path) -> dict:
         import cv2
         import numpy as np

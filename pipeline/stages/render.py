@@ -115,6 +115,15 @@ class RenderStage(Stage):
             self._prepared[ctx.key] = prepared
             return prepared
 
+    def release(self, ctx: StageContext) -> None:
+        """Drop this run's prepared inputs (mesh copies in the cache's temp folder, frame specs)."""
+        import shutil
+
+        with self._lock:
+            prep = self._prepared.pop(ctx.key, None)
+        if prep is not None:
+            shutil.rmtree(prep["folder"], ignore_errors=True)
+
     def run_chunk(self, ctx: StageContext, items: list[str], commit, fail) -> None:
         from ..jobs import run_process
 

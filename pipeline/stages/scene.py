@@ -26,7 +26,6 @@ from pathlib import Path
 from .. import report as rep
 from ..cache import stage_key
 from ..graph import Stage, StageContext, section_params
-from ..fsutil import sha256_file
 
 TRUTH_VERSION = 1
 
@@ -73,8 +72,7 @@ class SceneStage(Stage):
         params = section_params(body, exclude=("albedo", "albedo_convention", "reflectance", "shape_file",
                                                "pole_ra", "pole_dec", "prime_meridian", "rotation_period",
                                                "rotation_epoch"))
-        inputs = {"shape": sha256_file(source)} if source is not None and source.is_file() else {}
-        key = stage_key("truth", TRUTH_VERSION, {"body": params, "level": level}, {}, inputs)
+        key = stage_key("truth", TRUTH_VERSION, {"body": params, "level": level}, {}, dict(ctx.inputs))
         entry = ctx.cache.get(key)
         if entry is None:
             ctx.progress.message(self.name, "truth shape")
