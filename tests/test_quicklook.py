@@ -139,9 +139,9 @@ def test_didymos_example_preview_at_closest_approach_matches_cycles(tmp_path):
     cache = Cache(tmp_path / "c")
     inst = load_project(path).model.instrument
     cyc_rad, cyc_alpha = full_frame(cache.get(records["render"].entry.meta["items"]["f0000"]), inst.width, inst.height)
-    from pipeline.stages.render import RenderStage, read_ply_mesh
+    from pipeline.scene.shapes import read_ply
 
-    verts, faces = read_ply_mesh(records["scene"].entry.file("truth.ply"))
+    verts, faces = read_ply(records["scene"].entry.file("truth.ply"))
     frames = np.load(records["scene"].entry.file("frames.npz"))
     R = frames["R_cam_from_body"][0]
     ql = QuickLookRenderer(verts, faces)

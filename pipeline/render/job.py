@@ -17,9 +17,15 @@
 
 from __future__ import annotations
 
+import json
 import math
+import os
+import sys
+from pathlib import Path
 
 import numpy as np
+
+PACKAGE_ROOT = Path(__file__).resolve().parents[2]
 
 SUN_RADIUS_M = 6.957e8  # IAU 2015 Resolution B3 nominal solar radius
 RENDER_NOISE_1SPP = 0.085
@@ -113,3 +119,25 @@ def frame_specs(model, arrays: dict, hull_body_m: np.ndarray, samples: int) -> l
             spec["crop"] = crop_window(box, r.crop_margin, inst.width, inst.height)
         specs.append(spec)
     return specs
+
+
+def launch_worker(job: dict, frames: list[dict], folder: Path, token, timeout_s: float, on_line):
+    """Run one Cycles worker process on ``frames`` (its job file is written to, and removed from, ``folder``;
+    a unique name, so chunks can run in parallel).
+
+    Returns the :class:`pipeline.jobs.ProcessResult`; frame progress arrives through ``on_line``.
+    """
+    import tempfile
+
+    from ..jobs import run_process
+
+    fd, name = tempfile.mkstemp(prefix="job-", suffix=".json", dir=folder)
+    job_path = Path(name)
+    with os.fdopen(fd, "w") as handle:
+        handle.write(json.dumps({**job, "frames": frames}))
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(PACKAGE_ROOT), os.environ.get("PYTHONPATH", "")]))
+    try:
+        return run_process([sys.executable, "-m", "pipeline.render.worker", str(job_path)], token=token,
+                           timeout_s=timeout_s, env=env, on_line=on_line)
+    finally:
+        job_path.unlink(missing_ok=True)

@@ -9,19 +9,16 @@ This is the speed-against-error plot of a run's report; ``benchmarks/bench_rende
 
 from __future__ import annotations
 
-import json
 import math
-import os
-import sys
 from pathlib import Path
 
 import numpy as np
 
 
-def measure(ctx, prep: dict, folder: Path, package_root: Path) -> dict | None:
+def measure(ctx, prep: dict, folder: Path) -> dict | None:
     """Render the check frames into ``folder/noise_check`` and return the measured points."""
-    from ..jobs import run_process
     from .images import read_exr_layer
+    from .job import launch_worker
     from .photometry import pixel_reference_flux
 
     specs = [s for s in prep["specs"].values() if s.get("crop") != "empty" and not s.get("zoom")]
@@ -39,8 +36,6 @@ def measure(ctx, prep: dict, folder: Path, package_root: Path) -> dict | None:
         for rep in (0, 1):
             frames.append({**base, "id": f"s{spp}r{rep}", "samples": spp, "seed": base["seed"] + 7919 * (rep + 1),
                            "out": str(out / f"s{spp}r{rep}.exr")})
-    job = out / "job.json"
-    job.write_text(json.dumps({**prep["job"], "frames": frames}))
     seconds: dict[str, float] = {}
 
     def on_line(line: str) -> None:
@@ -48,10 +43,7 @@ def measure(ctx, prep: dict, folder: Path, package_root: Path) -> dict | None:
         if len(parts) == 3 and parts[0] == "FRAME":
             seconds[parts[1]] = float(parts[2])
 
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(package_root), os.environ.get("PYTHONPATH", "")]))
-    run_process([sys.executable, "-m", "pipeline.render.worker", str(job)], token=ctx.token,
-                timeout_s=60.0 + len(frames) * ctx.model.render.frame_timeout, env=env, on_line=on_line)
-    job.unlink()
+    launch_worker(prep["job"], frames, out, ctx.token, 60.0 + len(frames) * ctx.model.render.frame_timeout, on_line)
     inst = ctx.model.instrument
     d_sun = float(np.linalg.norm(arrays["body_r_m"][base["index"]]))
     rate = math.pi * pixel_reference_flux(d_sun, inst) * inst.quantum_efficiency * ctx.model.sampling.exposure

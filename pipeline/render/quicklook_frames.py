@@ -20,9 +20,7 @@ def render_chunk(ctx, prep: dict, items: list[str], commit, fail) -> None:
 
     inst, body = ctx.model.instrument, ctx.model.body
     focal_px = inst.focal_length / inst.pixel_pitch
-    verts = np.load(prep["job"]["mesh"]["vertices"])
-    faces = np.load(prep["job"]["mesh"]["faces"])
-    renderer = QuickLookRenderer(verts, faces)
+    renderer = QuickLookRenderer(*prep["mesh"])
     try:
         for item in items:
             ctx.token.check()

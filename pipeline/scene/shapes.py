@@ -268,6 +268,18 @@ def write_ply(shape: TruthShape, path: str | Path) -> None:
         handle.write(faces.tobytes())
 
 
+def read_ply(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices (float64) and faces (int32) of a PLY written by :func:`write_ply`."""
+    data = Path(path).read_bytes()
+    end = data.index(b"end_header\n") + len(b"end_header\n")
+    header = data[:end].decode("ascii").split("\n")
+    nv = int(next(x for x in header if x.startswith("element vertex")).split()[-1])
+    nf = int(next(x for x in header if x.startswith("element face")).split()[-1])
+    verts = np.frombuffer(data, dtype="<f8", count=3 * nv, offset=end).reshape(nv, 3)
+    faces = np.frombuffer(data, dtype=[("n", "u1"), ("idx", "<i4", (3,))], count=nf, offset=end + 24 * nv)["idx"]
+    return verts, np.ascontiguousarray(faces)
+
+
 def shape_source(body, project_dir: Path) -> Path | None:
     """The mesh file a body uses (shipped or user file), or None for procedural shapes."""
     if body.shape == "procedural":

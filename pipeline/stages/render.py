@@ -13,32 +13,12 @@ crop window is in the item result) unless the body is out of view.
 
 from __future__ import annotations
 
-import json
-import math
 import os
-import sys
 import threading
 from pathlib import Path
 
 from .. import report as rep
 from ..graph import Stage, StageContext, section_params
-
-PACKAGE_ROOT = Path(__file__).resolve().parents[2]
-
-
-def read_ply_mesh(path: Path):
-    """Vertices (float64) and faces (int32) of a truth PLY written by :func:`pipeline.scene.shapes.write_ply`."""
-    import numpy as np
-
-    data = path.read_bytes()
-    end = data.index(b"end_header\n") + len(b"end_header\n")
-    header = data[:end].decode("ascii").split("\n")
-    nv = int(next(x for x in header if x.startswith("element vertex")).split()[-1])
-    nf = int(next(x for x in header if x.startswith("element face")).split()[-1])
-    verts = np.frombuffer(data, dtype="<f8", count=3 * nv, offset=end).reshape(nv, 3)
-    faces = np.frombuffer(data, dtype=[("n", "u1"), ("idx", "<i4", (3,))], count=nf, offset=end + 24 * nv)["idx"]
-    return verts, np.ascontiguousarray(faces)
-
 
 class RenderStage(Stage):
     """Physically based frames with Blender Cycles."""
@@ -78,10 +58,11 @@ class RenderStage(Stage):
             from scipy.spatial import ConvexHull
 
             from ..render.job import auto_samples, frame_specs, model_albedo
+            from ..scene.shapes import read_ply
 
             scene = ctx.upstream["scene"]
             arrays = dict(np.load(scene.file("frames.npz")))
-            verts, faces = read_ply_mesh(scene.file("truth.ply"))
+            verts, faces = read_ply(scene.file("truth.ply"))
             folder = ctx.cache.new_folder("render-inputs")
             np.save(folder / "vertices.npy", verts)
             np.save(folder / "faces.npy", faces)
@@ -94,7 +75,7 @@ class RenderStage(Stage):
             radius = 0.5 * ctx.model.body.diameter
             inst = ctx.model.instrument
             prepared = {
-                "folder": folder, "samples": samples, "samples_why": why,
+                "folder": folder, "mesh": (verts, faces), "samples": samples, "samples_why": why,
                 "specs": {s["id"]: s for s in frame_specs(ctx.model, arrays, hull, samples)},
                 "job": {
                     "scene_unit_m": radius, "max_radius_m": float(np.linalg.norm(verts, axis=1).max()),
@@ -125,7 +106,9 @@ class RenderStage(Stage):
             shutil.rmtree(prep["folder"], ignore_errors=True)
 
     def run_chunk(self, ctx: StageContext, items: list[str], commit, fail) -> None:
-        from ..jobs import run_process
+        import shutil
+
+        from ..render.job import launch_worker
 
         prep = self._prepare(ctx)
         if ctx.model.render.engine == "quicklook":
@@ -148,8 +131,6 @@ class RenderStage(Stage):
                 frames.append(spec)
             if not frames:
                 return
-            job_path = ctx.cache.new_folder("job") / "job.json"
-            job_path.write_text(json.dumps({**prep["job"], "frames": frames}))
             finished: set[str] = set()
 
             def on_line(line: str) -> None:
@@ -166,12 +147,12 @@ class RenderStage(Stage):
                 elif parts[0] == "NOTE" and len(parts) >= 3 and parts[1] == "device":
                     prep["device_used"] = parts[2]
 
-            env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(PACKAGE_ROOT), os.environ.get("PYTHONPATH", "")]))
             timeout = 60.0 + len(frames) * ctx.model.render.frame_timeout
-            result = run_process([sys.executable, "-m", "pipeline.render.worker", str(job_path)], token=ctx.token,
-                                 timeout_s=timeout, env=env, on_line=on_line)
-            ctx.token.check()
+            result = launch_worker(prep["job"], frames, prep["folder"], ctx.token, timeout, on_line)
             pending = [f["id"] for f in frames if f["id"] not in finished]
+            for item in pending:  # unfinished frames get fresh folders on the retry
+                shutil.rmtree(folders[item], ignore_errors=True)
+            ctx.token.check()
             if not pending:
                 return
             why = "timed out" if result.timed_out else f"exit code {result.returncode}"
@@ -192,7 +173,7 @@ class RenderStage(Stage):
             from ..render.noise_check import measure
 
             ctx.progress.message(self.name, "render noise check")
-            check = measure(ctx, prep, folder, PACKAGE_ROOT)
+            check = measure(ctx, prep, folder)
         return {
             "noise_check": check,
             "frames": len(items), "samples": prep["samples"], "samples_why": prep["samples_why"],
