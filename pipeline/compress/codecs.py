@@ -85,8 +85,6 @@ class Codec:
         out = np.asarray(out)
         if out.ndim == 3:
             out = out[..., 0]
-        if out.ndim == 2 and out.shape[0] >= shape[0] and out.shape[1] >= shape[1] and self.extension == "jp2":
-            out = out[: shape[0], : shape[1]]  # JPEG 2000 frames were padded to its minimum size
         if out is None or out.shape != tuple(shape):
             raise CodecError(f"{self.name}: decoded {getattr(out, 'shape', None)} instead of {tuple(shape)} (truncated?)")
         return out.astype(dtype, copy=False)
@@ -205,6 +203,12 @@ def _j2k_encode(frame, x1000) -> bytes:
     return buf.tobytes()
 
 
+def _j2k_decode(data, shape, dtype):
+    """OpenCV JPEG 2000 decode, cropping the edge padding of frames below the minimum size."""
+    out = _cv2_decode(data, shape, dtype)
+    return out[: shape[0], : shape[1]] if out.ndim == 2 else out
+
+
 def _j2k_ratio_encode(frame, ratio):
     """JPEG 2000 at the largest X1000 setting whose compression ratio reaches ``ratio`` (bisection)."""
     raw = frame.nbytes
@@ -245,9 +249,9 @@ def _build() -> dict[str, Codec]:
         Codec("jpeg", False, b8, Level(0, 100, 90, "quality"), False,
               _cv2_encode(".jpg", lambda l: [cv2.IMWRITE_JPEG_QUALITY, int(l)]), _cv2_decode, "jpg"),
         Codec("jpeg2000", False, b816, Level(1, 1000, 1000, "OpenCV X1000 rate scale (1000: lossless, as in the thesis)"),
-              False, _j2k_encode, _cv2_decode, "jp2", lossless_at=1000),
+              False, _j2k_encode, _j2k_decode, "jp2", lossless_at=1000),
         Codec("jpeg2000_ratio", False, b816, Level(1, 1000, 10, "target compression ratio (raw / coded)"), True,
-              _j2k_ratio_encode, _cv2_decode, "jp2", "bisection over the X1000 scale"),
+              _j2k_ratio_encode, _j2k_decode, "jp2", "bisection over the X1000 scale"),
         Codec("jpegls", False, b816, Level(0, 255, 0, "NEAR: maximum absolute error (0: lossless)"), False,
               lambda f, l: _ic("jpegls_encode")(f, level=int(l)), lambda d, s, t: _ic("jpegls_decode")(d), "jls",
               lossless_at=0),

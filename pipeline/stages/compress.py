@@ -1,6 +1,7 @@
 """Compress stage: the chosen codec on every science frame, plus an optional rate-distortion sweep.
 
-Per frame (one cache item): the codestream ``frame.<ext>``, ``decoded.png`` (the frame as received,
+Per frame (one cache item): the codestream ``frame.<ext>`` (and ``ladder<i>.<ext>`` per budget setting),
+``decoded.png`` (the frame as received,
 written losslessly for reconstruction; zeros outside the crop window when cropping) and the metrics
 of :func:`pipeline.compress.metrics.frame_metrics`. With ``compression.crop`` the frame is cut to the
 body's box plus ``crop_margin`` (the window is stored in the item result) and the uncropped stream is
@@ -23,7 +24,7 @@ class CompressStage(Stage):
 
     name = "compress"
     title = "Compression"
-    STAGE_VERSION = 1
+    STAGE_VERSION = 2
     depends_on = ("scene", "render", "compose")
 
     def params(self, model) -> dict:
@@ -50,30 +51,31 @@ class CompressStage(Stage):
         sent, sent_body = frame[y0:y1, x0:x1], body[y0:y1, x0:x1]
         codec = get_codec(comp.codec)
         pixels = frame.size
-        metrics = _measure(codec, comp.level, sent, sent_body, bits, folder, pixels)
-        received = metrics.pop("_decoded")
+        metrics, received, stream = _measure(codec, comp.level, sent, sent_body, bits, pixels)
+        (folder / f"frame.{codec.extension}").write_bytes(stream)
         result = {"crop": list(window) if window else None, **metrics}
         link = comp.downlink
         if link.loss != "none" and link.budget is None:
-            stream = (folder / f"frame.{codec.extension}").read_bytes()
             received, loss = _through_link(codec, stream, sent, link, int(item[1:]))
             result["link"] = loss
         if received is not None:
             decoded = np.zeros_like(frame)
             decoded[y0:y1, x0:x1] = received
             cv2.imwrite(str(folder / "decoded.png"), decoded)
-        if link.budget is not None:
-            result["ladder_bytes"] = [len(get_codec(s.codec).encode(sent, s.level)) for s in link.ladder]
-        if window:
-            full = _measure(codec, comp.level, frame, body, bits, None, pixels)
-            full.pop("_decoded")
-            result["uncropped_bytes"] = full["bytes"]
+        if link.budget is not None:  # streams kept for the allocation, which then encodes nothing again
+            result["ladder_bytes"] = []
+            for i, setting in enumerate(link.ladder):
+                ladder_codec = get_codec(setting.codec)
+                data = ladder_codec.encode(sent, setting.level)
+                (folder / f"ladder{i}.{ladder_codec.extension}").write_bytes(data)
+                result["ladder_bytes"].append(len(data))
+        if window:  # only the size matters for the comparison
+            result["uncropped_bytes"] = len(codec.encode(frame, comp.level))
         result["rd"] = []
         for spec in comp.rd:
             rd_codec = get_codec(spec.codec)
             for level in spec.levels:
-                m = _measure(rd_codec, level, sent, sent_body, bits, None, pixels)
-                m.pop("_decoded")
+                m = _measure(rd_codec, level, sent, sent_body, bits, pixels)[0]
                 result["rd"].append({"codec": spec.codec, "level": level, **m})
         return result
 
@@ -139,21 +141,17 @@ class CompressStage(Stage):
         return [(self.title, html)]
 
 
-def _measure(codec, level, frame, body, bits: int, folder: Path | None, frame_pixels: int) -> dict:
-    """Encode, decode and score one frame (writes the codestream into ``folder`` when given)."""
+def _measure(codec, level, frame, body, bits: int, frame_pixels: int):
+    """Encode, decode and score one frame; returns (metrics, decoded frame, codestream)."""
     from ..compress.metrics import frame_metrics
 
     start = time.perf_counter()
     data = codec.encode(frame, level)
     encode_s = time.perf_counter() - start
-    if folder is not None:
-        (folder / f"frame.{codec.extension}").write_bytes(data)
     start = time.perf_counter()
     decoded = codec.decode(data, frame.shape, frame.dtype)
     decode_s = time.perf_counter() - start
-    metrics = frame_metrics(frame, decoded, len(data), bits, body, encode_s, decode_s, frame_pixels)
-    metrics["_decoded"] = decoded
-    return metrics
+    return frame_metrics(frame, decoded, len(data), bits, body, encode_s, decode_s, frame_pixels), decoded, data
 
 
 def _crop_window(body, margin: int):
@@ -222,7 +220,7 @@ def _budget(ctx, folder: Path, items) -> dict:
         x0, y0, x1, y1 = window or (0, 0, frame.shape[1], frame.shape[0])
         sent = np.ascontiguousarray(frame[y0:y1, x0:x1])
         codec = get_codec(setting.codec)
-        stream = codec.encode(sent, setting.level)
+        stream = items[name].file(f"ladder{int(choice[k])}.{codec.extension}").read_bytes()
         sent_bytes += len(stream)
         received, facts = _through_link(codec, stream, sent, link, k) if link.loss != "none" else \
             (codec.decode(stream, sent.shape, sent.dtype), {"lost": False})
