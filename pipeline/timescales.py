@@ -8,7 +8,7 @@ leap seconds come from the bundled ``astropy-iers-data``.
 
 The canonical internal value is a two-part Julian date in TDB
 (``jd1`` integer-ish day, ``jd2`` fraction), as in SOFA/ERFA, which keeps
-sub-microsecond precision; ``seconds_since_j2000`` gives float64 seconds.
+sub-microsecond precision; :meth:`Epoch.seconds_since` differences two of them.
 """
 
 from __future__ import annotations
@@ -17,7 +17,6 @@ import re
 from dataclasses import dataclass
 
 SCALES = ("TDB", "TT", "UTC", "TAI")
-J2000_JD = 2451545.0
 DAY_S = 86400.0
 
 _DATE_RE = re.compile(
@@ -44,10 +43,6 @@ class Epoch:
     jd1: float
     jd2: float
     text: str
-
-    def seconds_since_j2000(self) -> float:
-        """TDB seconds since J2000.0 (2000-01-01T12:00:00 TDB), float64."""
-        return ((self.jd1 - J2000_JD) + self.jd2) * DAY_S
 
     def seconds_since(self, other: "Epoch") -> float:
         """TDB seconds from ``other`` to ``self``, differenced in two parts for precision."""
@@ -95,10 +90,3 @@ def parse_epoch(value: object) -> Epoch:
     except Exception as exc:  # astropy raises several types for invalid dates
         raise DateError(f"{expected}; {str(exc).splitlines()[0]}") from None
     return Epoch(float(tdb.jd1), float(tdb.jd2), value.strip())
-
-
-def format_epoch(epoch: Epoch, scale: str = "TDB") -> str:
-    """Format an epoch as ISO text in ``scale`` with millisecond-free nanosecond precision."""
-    time_cls = astropy_time()
-    t = time_cls(epoch.jd1, epoch.jd2, format="jd", scale="tdb", precision=6)
-    return f"{getattr(t, scale.lower()).isot} {scale}"

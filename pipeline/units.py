@@ -150,13 +150,3 @@ def parse_quantity(value: object, dimension: str, bound: Bound | None = None) ->
     if bound is not None and not bound.holds(si):
         raise UnitError(_expected(dimension, bound))
     return si
-
-
-def format_quantity(si_value: float, unit: str, dimension: str) -> str:
-    """Format an SI value in a chosen unit, e.g. ``format_quantity(5e4, 'km', 'length')``.
-
-    The number is written with ``repr`` precision so that parsing it back gives
-    the same float (up to the one rounding of the unit factor).
-    """
-    factor = _UNITS[dimension][unit]
-    return f"{si_value / factor!r} {unit}"

@@ -178,10 +178,3 @@ def load_project(path: str | os.PathLike) -> Project:
     project = project_from_raw(parse_text(text), Path(path))
     project.text = text
     return project
-
-
-def loads_project(text: str, path: str | os.PathLike | None = None) -> Project:
-    """Validate a project from TOML text (``path`` sets the folder paths resolve against)."""
-    project = project_from_raw(parse_text(text), Path(path) if path else None)
-    project.text = text
-    return project

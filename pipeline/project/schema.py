@@ -21,6 +21,7 @@ from .fields import (
     Inclination,
     Latitude,
     Length,
+    Speed,
     cosmetic,
     integer,
     number,
@@ -121,7 +122,7 @@ class Encounter(Section):
 
     date: EpochField = Field(..., description="Closest-approach date (with time scale).")
     distance: Length = Field(..., description="Closest-approach distance from the body centre [m].")
-    speed: quantity("speed", gt=0) = Field(..., description="Relative speed [m/s].")
+    speed: Speed = Field(..., description="Relative speed [m/s].")
     approach: Literal["body_velocity", "vector", "radec"] = "body_velocity"
     approach_vector: Optional[tuple[float, float, float]] = None
     approach_ra: Optional[Angle] = None

@@ -137,9 +137,10 @@ def digitise(electrons: np.ndarray, sensor, bit_depth: int) -> np.ndarray:
 
 def noisy_electrons(mean_e: np.ndarray, sensor, exposure_s: float, rng: np.random.Generator) -> np.ndarray:
     """Add dark current, shot noise and read noise to an expected-electron image."""
-    mean = mean_e + sensor.dark_current * exposure_s
-    return shot_noise(mean, rng) + rng.normal(0.0, sensor.read_noise, mean.shape) if sensor.read_noise > 0 \
-        else shot_noise(mean, rng)
+    noisy = shot_noise(mean_e + sensor.dark_current * exposure_s, rng)
+    if sensor.read_noise > 0:
+        noisy += rng.normal(0.0, sensor.read_noise, noisy.shape)
+    return noisy
 
 
 def bayer_factors(shape: tuple[int, int], sensor, instrument, sun_distance_m: float) -> np.ndarray:
