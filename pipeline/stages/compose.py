@@ -52,11 +52,11 @@ class ComposeStage(Stage):
                 scene = ctx.upstream["scene"]
                 arrays = dict(np.load(scene.file("frames.npz")))
                 stars = dict(np.load(scene.file("stars.npz"))) if scene.file("stars.npz").exists() else None
-                self._cache[ctx.key] = {"arrays": arrays, "stars": stars}
+                self._cache[ctx.key] = {"arrays": arrays, "stars": stars, "kernel": self._kernel(ctx)}
             return self._cache[ctx.key]
 
     def release(self, ctx: StageContext) -> None:
-        """Drop this run's loaded scene arrays."""
+        """Drop this run's loaded scene arrays and PSF kernel."""
         with self._lock:
             self._cache.pop(ctx.key, None)
 
@@ -75,14 +75,15 @@ class ComposeStage(Stage):
         a = data["arrays"]
         render_entry = ctx.cache.get(ctx.upstream["render"].meta["items"][item])
         radiance, alpha = full_frame(render_entry, inst.width, inst.height)
-        rate_per_l = math.pi * pixel_reference_flux(float(np.linalg.norm(a["body_r_m"][k])), inst) * inst.quantum_efficiency
+        sun_distance = float(np.linalg.norm(a["body_r_m"][k]))
+        rate_per_l = math.pi * pixel_reference_flux(sun_distance, inst) * inst.quantum_efficiency
         body_rate = radiance.astype(np.float64) * rate_per_l  # e-/s per pixel
         exposure = m.sampling.exposure
         if sensor.exposure_mode == "auto":
             peak = float(body_rate.max())
             exposure = 0.8 * sensor.full_well / peak if peak > 0 else exposure
         sigma = psf_sigma_px(inst, sensor.psf_diffraction_factor) if sensor.psf == "gaussian" else 1e-6
-        kernel = self._kernel(ctx)
+        kernel = data["kernel"]  # loaded once per run, not per frame
         if sensor.psf == "gaussian":
             expected = convolve(body_rate * exposure, psf_kernel(sigma))
         elif kernel is not None:
@@ -123,7 +124,7 @@ class ComposeStage(Stage):
         if sensor.color == "bayer_rggb":  # neutral surface and solar-coloured stars behind the RGGB filters
             from ..render.sensor import bayer_factors
 
-            expected = expected * bayer_factors(expected.shape, sensor, inst, float(np.linalg.norm(a["body_r_m"][k])))
+            expected = expected * bayer_factors(expected.shape, sensor, inst, sun_distance)
             result["mosaic"] = "RGGB"
         smear = smear_kernel(a["jitter_rate_radps"][k], exposure, inst.focal_length / inst.pixel_pitch)
         if smear is not None:
