@@ -26,7 +26,7 @@ from pathlib import Path
 from .cache import Cache, Entry
 from .fsutil import atomic_write_text
 from .graph import Graph, StageFailed, StageRecord, run_graph
-from .jobs import CancelToken, Cancelled, Progress
+from .jobs import CancelToken, Cancelled, Progress, ScopedProgress
 from .manifest import build_manifest
 from .project import ProjectError, load_project
 from .project.study import StudyRun, expand_study
@@ -155,13 +155,13 @@ def _project_table(run: StudyRun) -> str:
 
 
 def _run_one(run: StudyRun, folder: Path, graph: Graph, cache: Cache, *, stages, force, jobs, progress, token,
-             argv) -> RunOutcome:
+             argv, executor) -> RunOutcome:
     started = time.time()
     records: list[StageRecord] = []
     status, error = "ok", ""
     try:
         run_graph(run.project, graph, cache, stages=stages, force=force, jobs=jobs, progress=progress,
-                  token=token, records=records)
+                  token=token, records=records, executor=executor)
     except Cancelled as exc:
         status, error = "cancelled", str(exc)
     except StageFailed as exc:
@@ -173,6 +173,7 @@ def _run_one(run: StudyRun, folder: Path, graph: Graph, cache: Cache, *, stages,
         if r.entry is not None:
             materialize(r.entry, cache, folder / "stages" / r.name)
     manifest = build_manifest(run.project, run.run_id, run.label, records, started, status, str(cache.root), argv)
+    manifest["executor"] = executor.describe()  # where the tasks ran; never part of a cache key
     atomic_write_text(folder / "manifest.json", json.dumps(manifest, indent=1))
     summary = {"run_id": run.run_id, "label": run.label, "status": status, "error": error,
                "overrides": run.overrides,
@@ -225,16 +226,49 @@ def _study_rd_figure(outcomes: list[RunOutcome]) -> bytes | None:
     return rep.figure_png(fig)
 
 
+def _run_all(runs: list[StudyRun], root: Path, executor, token: CancelToken, progress: Progress,
+             **kw) -> list[RunOutcome]:
+    """Run the study's runs: one after the other, or up to ``executor.parallel_runs`` at once.
+
+    Runs driven at once share the executor (its workers) and compute a shared upstream stage once; their
+    progress tasks are named ``<run_id>/<stage>``.
+    """
+    def _one(run: StudyRun, scoped: bool) -> RunOutcome | None:
+        if token.cancelled:
+            return None
+        folder = root if len(runs) == 1 else root / "runs" / run.run_id
+        return _run_one(run, folder, progress=ScopedProgress(progress, run.run_id) if scoped else progress,
+                        token=token, executor=executor, **kw)
+
+    width = min(len(runs), executor.parallel_runs)
+    if width <= 1:
+        outcomes = [_one(run, False) for run in runs]
+    else:
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(max_workers=width, thread_name_prefix="sispo-run") as pool:
+            outcomes = list(pool.map(lambda run: _one(run, True), runs))
+    return [o for o in outcomes if o is not None]
+
+
 def run_batch(path: str | os.PathLike, *, stages: list[str] | None = None, force: bool = False, jobs: int = 1,
               cache_dir: str | os.PathLike | None = None, out_dir: str | os.PathLike | None = None,
               progress: Progress | None = None, token: CancelToken | None = None, graph: Graph | None = None,
-              argv: list[str] | None = None) -> BatchOutcome:
+              argv: list[str] | None = None, executor=None) -> BatchOutcome:
     """Run a project file (or study) headless and write its results folder.
+
+    Parameters
+    ----------
+    executor : pipeline.executors.Executor, optional
+        Where task units run, already opened (the caller closes it); default: this process with ``jobs``
+        threads. The results and cache keys do not depend on it.
 
     Raises
     ------
     ProjectError
         Invalid project or stage list (before anything is written).
+    ExecutorError
+        The executor's workers cannot use the cache (before anything is written).
     """
     project = load_project(path)
     if graph is None:
@@ -250,17 +284,18 @@ def run_batch(path: str | os.PathLike, *, stages: list[str] | None = None, force
                 raise ProjectError(f"--stages: '{name}' {what} (available: {', '.join(graph.stages)})")
     runs = expand_study(project)
     root = Path(out_dir).resolve() if out_dir is not None else project.output_dir
-    prepare_results_dir(root)
     cache = Cache(cache_dir)
+    if executor is None:
+        from .executors import LocalExecutor
+
+        executor = LocalExecutor()
+    executor.prepare(cache)
+    prepare_results_dir(root)
     progress = progress or Progress()
     token = token or CancelToken()
     outcome = BatchOutcome(root)
-    for run in runs:
-        if token.cancelled:
-            break
-        folder = root if len(runs) == 1 else root / "runs" / run.run_id
-        outcome.runs.append(_run_one(run, folder, graph, cache, stages=stages, force=force, jobs=jobs,
-                                     progress=progress, token=token, argv=argv))
+    outcome.runs = _run_all(runs, root, executor, token, progress, graph=graph, cache=cache, stages=stages,
+                            force=force, jobs=jobs, argv=argv)
     keys = [r.key for o in outcome.runs for r in o.records if r.entry is not None]
     cache.put_ref(f"{project.model.project.name}-{project.path.stem if project.path else 'unsaved'}", keys,
                   {"project": project.path.name if project.path else None})

@@ -22,6 +22,8 @@ SISPO Studio: mission analysis for spacecraft fly-bys of small bodies.
   sispo                              open the GUI
   sispo PROJECT.sispo                open the GUI on a project
   sispo --batch PROJECT.sispo        run the project headless (same as python -m pipeline)
+  sispo --batch PROJECT.sispo --scheduler tcp://HOST:8786
+                                     run its tasks on a Dask cluster (docs/cluster.md)
   sispo validate PROJECT.sispo       check a project file and print its SI values
   sispo import-sispo definition.json -o PROJECT.sispo
                                      convert a SISPO 0.1.0 definition.json
@@ -52,7 +54,13 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--stages", metavar="LIST",
                         help="comma-separated stages to run (their upstream stages run or come from the cache)")
     parser.add_argument("--force", action="store_true", help="recompute the selected stages even when cached")
-    parser.add_argument("--jobs", type=int, default=1, metavar="N", help="parallel items per stage (default 1)")
+    parser.add_argument("--jobs", type=int, default=1, metavar="N",
+                        help="parallel items per stage with the local executor (default 1)")
+    parser.add_argument("--executor", choices=["local", "dask"], default=None,
+                        help="where tasks run: local (this process, default) or dask (a Dask cluster)")
+    parser.add_argument("--scheduler", metavar="ADDRESS",
+                        help="Dask scheduler tcp://HOST:8786, or local-cluster:N to start N workers here "
+                             "(implies --executor dask; default $SISPO_SCHEDULER, else local-cluster:<CPUs>)")
     parser.add_argument("--cache", metavar="DIR", help="cache folder")
     parser.add_argument("--out", metavar="DIR", help="results folder (overrides output.dir)")
     parser.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
@@ -98,6 +106,7 @@ def _install_signal_handlers(token) -> None:
 def cmd_batch(args, argv: list[str]) -> int:
     """Run a project headless; returns the exit code."""
     from .batch import run_batch
+    from .executors import ExecutorError, make_executor
     from .jobs import CancelToken, Progress
     from .project import ProjectError
     from .progress_bars import attach_bars
@@ -110,15 +119,24 @@ def cmd_batch(args, argv: list[str]) -> int:
         return EXIT_INVALID
     stages = [s.strip() for s in args.stages.split(",") if s.strip()] if args.stages else None
     token, progress = CancelToken(), Progress()
+    try:
+        executor = make_executor(args.executor or ("dask" if args.scheduler else "local"), args.scheduler)
+    except ExecutorError as exc:
+        print(f"sispo: error: {exc}", file=sys.stderr)
+        return EXIT_INVALID
     if not args.quiet:
         attach_bars(progress)
     if threading_main():
         _install_signal_handlers(token)
     try:
-        outcome = run_batch(args.project, stages=stages, force=args.force, jobs=args.jobs, cache_dir=args.cache,
-                            out_dir=args.out, progress=progress, token=token, argv=argv)
+        with executor:
+            outcome = run_batch(args.project, stages=stages, force=args.force, jobs=args.jobs, cache_dir=args.cache,
+                                out_dir=args.out, progress=progress, token=token, argv=argv, executor=executor)
     except ProjectError as exc:
         print(f"sispo: invalid project: {exc}", file=sys.stderr)
+        return EXIT_INVALID
+    except ExecutorError as exc:
+        print(f"sispo: error: {exc}", file=sys.stderr)
         return EXIT_INVALID
     except KeyboardInterrupt:
         print("sispo: aborted", file=sys.stderr)

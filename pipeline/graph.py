@@ -14,7 +14,6 @@ import logging
 import shutil
 import time
 import traceback
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar
@@ -205,8 +204,8 @@ def compute_key(stage: Stage, project, upstream: dict[str, str],
     return stage_key(stage.name, stage.STAGE_VERSION, stage.params(project.model), upstream, inputs)
 
 
-def _run_items(stage: Stage, ctx: StageContext, record: StageRecord, force: bool,
-               items: list[str]) -> dict[str, Entry]:
+def _run_items(stage: Stage, ctx: StageContext, record: StageRecord, force: bool, items: list[str],
+               executor) -> dict[str, Entry]:
     record.items_total = len(items)
     ctx.progress.start(stage.name, total=len(items), message=stage.title)
     done: dict[str, Entry] = {}
@@ -223,37 +222,18 @@ def _run_items(stage: Stage, ctx: StageContext, record: StageRecord, force: bool
             todo.append(item)
     failures: dict[str, str] = {}
 
-    def commit(item: str, folder: Path, result: Any) -> None:
-        key = item_key(ctx.key, item)
-        done[item] = ctx.cache.commit_folder(key, folder, {"stage": stage.name, "item": item, "parent": ctx.key},
-                                             result)
+    def on_done(item: str, entry: Entry) -> None:
+        done[item] = entry
         ctx.progress.advance(stage.name)
 
-    def fail(item: str, message: str) -> None:
+    def on_fail(item: str, message: str) -> None:
         failures[item] = message
         ctx.progress.advance(stage.name, failed=True, message=f"{item} failed")
 
-    def _chunk(chunk: list[str]) -> None:
-        ctx.token.check()
-        try:
-            stage.run_chunk(ctx, chunk, commit, fail)
-        except Cancelled:
-            raise
-        except Exception as exc:  # a broken chunk fails its unfinished items, not the run
-            log.debug("chunk of %s failed", stage.name, exc_info=True)
-            for item in chunk:
-                if item not in done and item not in failures:
-                    fail(item, f"{type(exc).__name__}: {exc}")
-
     size = max(1, stage.chunk_size(ctx))
     chunks = [todo[i:i + size] for i in range(0, len(todo), size)]
-    if ctx.jobs > 1 and len(chunks) > 1:
-        with ThreadPoolExecutor(max_workers=ctx.jobs) as pool:
-            for future in [pool.submit(_chunk, chunk) for chunk in chunks]:
-                future.result()
-    else:
-        for chunk in chunks:
-            _chunk(chunk)
+    if chunks:
+        executor.run_chunks(stage, ctx, chunks, on_done, on_fail)
     record.items_failed = len(failures)
     if failures:
         first = next(iter(failures.items()))
@@ -261,10 +241,46 @@ def _run_items(stage: Stage, ctx: StageContext, record: StageRecord, force: bool
     return {item: done[item] for item in items}
 
 
+def commit_item(ctx: StageContext, stage: Stage, item: str, folder: Path, result: Any) -> Entry:
+    """Commit one finished item folder as the entry ``item_key(ctx.key, item)`` (atomic rename)."""
+    return ctx.cache.commit_folder(item_key(ctx.key, item), folder,
+                                   {"stage": stage.name, "item": item, "parent": ctx.key}, result)
+
+
+def commit_stage(stage: Stage, ctx: StageContext, item_entries: dict[str, Entry]) -> Entry:
+    """Run the stage's combining step (or its whole work, for a single unit) and commit its entry.
+
+    Used by every executor: in this process for ``local``, inside a worker for ``dask``.
+    """
+    upstream = {n: e.key for n, e in ctx.upstream.items()}
+    with ctx.cache.writer(ctx.key, {"stage": stage.name, "version": stage.STAGE_VERSION,
+                                    "params": stage.params(ctx.project.model), "upstream": upstream}) as writer:
+        writer.result = stage.run(ctx, writer.folder, item_entries)
+        writer.items = {item: e.key for item, e in item_entries.items()}
+        writer.refs = dict(ctx.refs)  # sub-results the stage cached on its own stay referenced for gc
+    return ctx.cache.get(ctx.key)
+
+
+def _cached_record(stage: Stage, record: StageRecord, cached: Entry, progress: Progress) -> None:
+    record.cache_hit, record.status, record.entry = True, "cached", cached
+    record.items_total = record.items_cached = len(cached.meta.get("items", {}))
+    progress.start(stage.name, total=1, message=stage.title)
+    progress.advance(stage.name, cached=True)
+    progress.finish(stage.name, "cached")
+
+
 def run_stage(stage: Stage, project, cache: Cache, upstream: dict[str, Entry], progress: Progress,
               token: CancelToken, force: bool = False, jobs: int = 1,
-              record: StageRecord | None = None) -> StageRecord:
-    """Run (or reuse) one stage; fills and returns ``record`` with ``entry`` set on success."""
+              record: StageRecord | None = None, executor=None) -> StageRecord:
+    """Run (or reuse) one stage; fills and returns ``record`` with ``entry`` set on success.
+
+    ``executor`` (see :mod:`pipeline.executors`) computes the stage's task units; the default runs them in
+    this process with ``jobs`` threads. The executor never changes the key or the result.
+    """
+    if executor is None:
+        from .executors import LocalExecutor
+
+        executor = LocalExecutor()
     record = record if record is not None else StageRecord(stage.name)
     started = time.monotonic()
     inputs = input_hashes(stage, project)
@@ -272,30 +288,20 @@ def run_stage(stage: Stage, project, cache: Cache, upstream: dict[str, Entry], p
     ctx = StageContext(project, cache, record.key, upstream, progress, token, jobs, inputs=inputs)
     if force:
         cache.drop(record.key)  # --force replaces the entry instead of keeping the first one written
-    cached = None if force else cache.get(record.key)
-    if cached is not None:
-        record.cache_hit, record.status, record.entry = True, "cached", cached
-        record.items_total = record.items_cached = len(cached.meta.get("items", {}))
-        progress.start(stage.name, total=1, message=stage.title)
-        progress.advance(stage.name, cached=True)
-        progress.finish(stage.name, "cached")
-        record.seconds = time.monotonic() - started
-        return record
     try:
-        items = stage.items(ctx)
-        if items is None:
-            item_entries = {}
-            progress.start(stage.name, total=1, message=stage.title)
-        else:
-            item_entries = _run_items(stage, ctx, record, force, items)
-        token.check()
-        with cache.writer(record.key, {"stage": stage.name, "version": stage.STAGE_VERSION,
-                                       "params": stage.params(project.model),
-                                       "upstream": {n: e.key for n, e in upstream.items()}}) as writer:
-            writer.result = stage.run(ctx, writer.folder, item_entries)
-            writer.items = {item: e.key for item, e in item_entries.items()}
-            writer.refs = dict(ctx.refs)  # sub-results the stage cached on its own stay referenced for gc
-        record.entry = cache.get(record.key)
+        with executor.claim(record.key):  # runs of a study that share this stage compute it once
+            cached = None if force else cache.get(record.key)
+            if cached is not None:
+                _cached_record(stage, record, cached, progress)
+                return record
+            items = stage.items(ctx)
+            if items is None:
+                item_entries = {}
+                progress.start(stage.name, total=1, message=stage.title)
+            else:
+                item_entries = _run_items(stage, ctx, record, force, items, executor)
+            token.check()
+            record.entry = executor.finalize(stage, ctx, item_entries)
         record.status = "done"
         if items is None:
             progress.advance(stage.name)
@@ -309,24 +315,29 @@ def run_stage(stage: Stage, project, cache: Cache, upstream: dict[str, Entry], p
         progress.finish(stage.name, "failed")
         raise
     except Exception as exc:
-        record.status, record.error = "failed", f"{type(exc).__name__}: {exc}"
+        from .executors import TaskError
+
+        remote = isinstance(exc, TaskError)  # raised on a worker: its own one-line reason and traceback
+        record.status, record.error = "failed", exc.reason if remote else f"{type(exc).__name__}: {exc}"
         progress.finish(stage.name, "failed")
-        raise StageFailed(stage.name, record.error, traceback.format_exc()) from exc
+        raise StageFailed(stage.name, record.error, exc.detail if remote else traceback.format_exc()) from exc
     finally:
         stage.release(ctx)
+        executor.release(stage, ctx)
         record.seconds = time.monotonic() - started
     return record
 
 
 def run_graph(project, graph: Graph, cache: Cache, *, stages: list[str] | None = None, force: bool = False,
               jobs: int = 1, progress: Progress | None = None, token: CancelToken | None = None,
-              records: list[StageRecord] | None = None) -> list[StageRecord]:
+              records: list[StageRecord] | None = None, executor=None) -> list[StageRecord]:
     """Run the closure of ``stages`` for ``project``.
 
     ``force`` recomputes the explicitly requested stages (all, when none are
     named); their upstream stages are still reused from the cache. Records are
     appended to ``records`` (when given) as stages finish, so a caller can
-    write a manifest even when a later stage fails.
+    write a manifest even when a later stage fails. ``executor`` chooses where
+    task units run (:mod:`pipeline.executors`; default: this process).
     """
     progress = progress or Progress()
     token = token or CancelToken()
@@ -339,6 +350,6 @@ def run_graph(project, graph: Graph, cache: Cache, *, stages: list[str] | None =
         record = StageRecord(name, status="running")
         records.append(record)
         run_stage(stage, project, cache, upstream, progress, token,
-                  force=force and name in forced, jobs=jobs, record=record)
+                  force=force and name in forced, jobs=jobs, record=record, executor=executor)
         entries[name] = record.entry
     return records

@@ -12,6 +12,7 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
+import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -144,6 +145,63 @@ class Progress:
         self._emit("finish", task)
 
 
+class ScopedProgress:
+    """A view of a :class:`Progress` whose task names carry a prefix (``<run_id>/<stage>``).
+
+    Used when several runs of a study are driven at once (the Dask executor), so their stages appear as
+    separate tasks in the bars and the GUI's jobs panel instead of overwriting each other.
+    """
+
+    def __init__(self, progress: Progress, prefix: str):
+        self.base = progress
+        self.prefix = prefix
+
+    def _name(self, name: str) -> str:
+        return f"{self.prefix}/{name}"
+
+    def subscribe(self, listener: Listener) -> Callable[[], None]:
+        """Listen to the underlying progress (all runs)."""
+        return self.base.subscribe(listener)
+
+    def start(self, name: str, total: int = 1, message: str = "") -> Task:
+        """Begin the task ``<prefix>/<name>``."""
+        return self.base.start(self._name(name), total, message)
+
+    def advance(self, name: str, n: int = 1, cached: bool = False, failed: bool = False, message: str = "") -> None:
+        """Advance the task ``<prefix>/<name>``."""
+        self.base.advance(self._name(name), n, cached, failed, message)
+
+    def message(self, name: str, text: str) -> None:
+        """Attach a message to ``<prefix>/<name>``."""
+        self.base.message(self._name(name), text)
+
+    def finish(self, name: str, status: str = "done") -> None:
+        """End the task ``<prefix>/<name>``."""
+        self.base.finish(self._name(name), status)
+
+
+def _die_with_parent() -> Callable[[], None] | None:
+    """A ``preexec_fn`` asking Linux to SIGKILL the child when the thread that started it dies.
+
+    The thread that calls :func:`run_process` waits for its child, so this only fires when that process is
+    killed outright (e.g. a lost Dask worker): its Blender worker does not linger as an orphan.
+    """
+    if not sys.platform.startswith("linux"):
+        return None
+    try:
+        import ctypes
+
+        prctl = ctypes.CDLL(None, use_errno=True).prctl  # resolved before fork
+    except (OSError, AttributeError):
+        return None
+    pr_set_pdeathsig = 1
+
+    def _preexec() -> None:
+        prctl(pr_set_pdeathsig, int(signal.SIGKILL))
+
+    return _preexec
+
+
 @dataclass
 class ProcessResult:
     """Outcome of :func:`run_process`."""
@@ -206,6 +264,7 @@ def run_process(
     proc = subprocess.Popen(
         list(cmd), cwd=cwd, env=env, stdin=subprocess.PIPE if stdin_data is not None else subprocess.DEVNULL,
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+        preexec_fn=_die_with_parent(),
     )
     out_lines: list[str] = []
     err_chunks: list[str] = []
