@@ -10,7 +10,7 @@ STAMP  := $(VENV)/.installed
 DEMO_OUT ?= build/demo
 PYTEST_ARGS ?=
 
-.PHONY: demo test test-slow sysdeps venv bench clean-demo lint-imports
+.PHONY: demo test test-slow sysdeps venv bench bench-dask dist install-user clean-demo lint-imports
 
 sysdeps:
 	@bash packaging/sysdeps.sh
@@ -37,6 +37,20 @@ test-slow: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) benchmarks/bench_foundation.py
+
+# local executor against Dask LocalCluster with 1 and 2 workers (table + build/bench/dask.json)
+bench-dask: $(STAMP)
+	$(PY) benchmarks/bench_dask.py
+
+# wheel + sdist in dist/ (the wheel is built from the sdist, so both are complete); docs/packaging.md
+dist: $(STAMP)
+	rm -rf dist
+	$(PY) -m build --no-isolation --outdir dist .
+	@ls -l dist
+
+# a venv for this user in ~/.local/share/sispo-studio, `sispo` in ~/.local/bin, desktop entry + MIME type
+install-user: dist
+	bash packaging/install.sh --from dist/sispo_studio-$$($(PY) -c "import pipeline; print(pipeline.__version__)")-py3-none-any.whl
 
 clean-demo:
 	rm -rf $(DEMO_OUT)

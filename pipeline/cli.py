@@ -29,6 +29,7 @@ SISPO Studio: mission analysis for spacecraft fly-bys of small bodies.
                                      convert a SISPO 0.1.0 definition.json
   sispo cache gc [--cache DIR]       delete cache entries no project run uses
   sispo cache info [--cache DIR]     show cache location and size
+  sispo examples [DIR]               copy the example projects into DIR (default ./sispo-examples)
 """
 
 EPILOG = """\
@@ -77,6 +78,9 @@ def _sub_parser(command: str) -> argparse.ArgumentParser:
         parser.add_argument("definition", help="SISPO 0.1.0 definition.json")
         parser.add_argument("-o", "--output", required=True, help="project file to write")
         parser.add_argument("--overwrite", action="store_true", help="replace an existing output file")
+    elif command == "examples":
+        parser.add_argument("folder", nargs="?", default="sispo-examples", help="where to copy them")
+        parser.add_argument("--overwrite", action="store_true", help="replace example files already there")
     elif command == "cache":
         parser.add_argument("action", choices=["gc", "info"])
         parser.add_argument("--cache", metavar="DIR")
@@ -84,7 +88,7 @@ def _sub_parser(command: str) -> argparse.ArgumentParser:
     return parser
 
 
-SUBCOMMANDS = ("validate", "import-sispo", "cache")
+SUBCOMMANDS = ("validate", "import-sispo", "cache", "examples")
 
 
 def _setup_logging(verbose: int) -> None:
@@ -220,13 +224,37 @@ def cmd_cache(args) -> int:
     return EXIT_OK
 
 
+def cmd_examples(args) -> int:
+    """Copy the shipped example projects (they come with the package) into a folder."""
+    import shutil
+
+    from .resources import resource_dir
+
+    sources = sorted(resource_dir("examples").glob("*.sispo"))
+    if not sources:
+        print(f"sispo: error: no example projects found in {resource_dir('examples')}", file=sys.stderr)
+        return EXIT_INVALID
+    folder = Path(args.folder)
+    clash = [src.name for src in sources if (folder / src.name).exists()]
+    if clash and not args.overwrite:
+        print(f"sispo: error: {folder / clash[0]} exists; pass --overwrite to replace the examples there",
+              file=sys.stderr)
+        return EXIT_INVALID
+    folder.mkdir(parents=True, exist_ok=True)
+    for src in sources:
+        shutil.copyfile(src, folder / src.name)
+        print(folder / src.name)
+    return EXIT_OK
+
+
 def main(argv: list[str] | None = None, batch_only: bool = False) -> int:
     """Entry point; ``batch_only`` (``python -m pipeline``) treats a bare project as ``--batch``."""
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] in SUBCOMMANDS:
         args = _sub_parser(argv[0]).parse_args(argv[1:])
         _setup_logging(getattr(args, "verbose", 0))
-        return {"validate": cmd_validate, "import-sispo": cmd_import, "cache": cmd_cache}[argv[0]](args)
+        commands = {"validate": cmd_validate, "import-sispo": cmd_import, "cache": cmd_cache, "examples": cmd_examples}
+        return commands[argv[0]](args)
     args = build_parser().parse_args(argv)
     _setup_logging(args.verbose)
     if args.batch or batch_only:

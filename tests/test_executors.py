@@ -26,6 +26,7 @@ from pipeline.executors.cluster import DaskExecutor
 from pipeline.fsutil import sha256_file
 from pipeline.jobs import CancelToken, Progress
 
+STAGES = ["compress"]  # and its upstream stages: scene, render, compose
 TIMING = re.compile(r"(seconds|_s_mean$|_s$)")
 BYTE_UNSTABLE = {"frame.exr", "trajectory.oem"}  # carry a render time / creation date; compared by content
 
@@ -129,7 +130,7 @@ def baseline(tmp_path_factory):
         project = folder / "quick.sispo"
         shutil.copy(EXAMPLES / "quick.sispo", project)
         small_project(project, study)
-        outcome = run_batch(project, cache_dir=folder / "cache", out_dir=folder / "out", executor=LocalExecutor())
+        outcome = run_batch(project, stages=STAGES, cache_dir=folder / "cache", out_dir=folder / "out", executor=LocalExecutor())
         assert outcome.status == "ok"
         out[name] = (project, folder / "cache", outcome)
     return out
@@ -140,7 +141,7 @@ def test_quick_on_cluster_is_identical_to_local(baseline, dask_executor, tmp_pat
     events = []
     progress = Progress()
     progress.subscribe(lambda event, task: events.append((event, task.name, task.done)))
-    outcome = run_batch(project, cache_dir=tmp_path / "cache", out_dir=tmp_path / "out", executor=dask_executor,
+    outcome = run_batch(project, stages=STAGES, cache_dir=tmp_path / "cache", out_dir=tmp_path / "out", executor=dask_executor,
                         progress=progress)
     assert outcome.status == "ok", outcome.runs[0].error
     assert keys(outcome) == keys(local)
@@ -156,7 +157,7 @@ def test_quick_on_cluster_is_identical_to_local(baseline, dask_executor, tmp_pat
 def test_sweep_on_cluster_is_identical_and_shares_upstream(baseline, dask_executor, tmp_path):
     project, local_cache, local = baseline["sweep"]
     progress = Progress()
-    outcome = run_batch(project, cache_dir=tmp_path / "cache", out_dir=tmp_path / "out", executor=dask_executor,
+    outcome = run_batch(project, stages=STAGES, cache_dir=tmp_path / "cache", out_dir=tmp_path / "out", executor=dask_executor,
                         progress=progress)
     assert outcome.status == "ok", [o.error for o in outcome.runs]
     assert [o.run.run_id for o in outcome.runs] == [o.run.run_id for o in local.runs]
@@ -181,7 +182,7 @@ def test_killed_worker_mid_task_still_completes(baseline, cluster, dask_executor
         killed.append(worker)
 
     killer = _when_render_runs(client, _kill, 0.5)
-    outcome = run_batch(project, cache_dir=tmp_path / "cache", out_dir=tmp_path / "out", executor=dask_executor)
+    outcome = run_batch(project, stages=STAGES, cache_dir=tmp_path / "cache", out_dir=tmp_path / "out", executor=dask_executor)
     killer.join(timeout=5)
     assert killed, "no render task was seen running"
     assert outcome.status == "ok", outcome.runs[0].error
@@ -214,7 +215,7 @@ def test_cancel_stops_cluster_tasks_and_their_blender_workers(baseline, cluster,
     _, client = cluster
     token = CancelToken()
     watcher = _when_render_runs(client, lambda worker: token.cancel("test cancel"), 0.3)
-    outcome = run_batch(project, cache_dir=tmp_path / "cache", out_dir=tmp_path / "out", executor=dask_executor,
+    outcome = run_batch(project, stages=STAGES, cache_dir=tmp_path / "cache", out_dir=tmp_path / "out", executor=dask_executor,
                         token=token)
     watcher.join(timeout=5)
     assert outcome.status == "cancelled"

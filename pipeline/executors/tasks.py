@@ -14,6 +14,8 @@ chunk reuses the items its lost attempt had already committed.
 from __future__ import annotations
 
 import copy
+import math
+import os
 import threading
 import time
 import traceback
@@ -104,6 +106,18 @@ def _worker_host() -> str:
         return ""
 
 
+def worker_jobs(workers_on_host: int) -> int:
+    """``ctx.jobs`` for a worker sharing its host with ``workers_on_host`` workers.
+
+    Stages split ``os.cpu_count()`` by ``ctx.jobs`` (a render worker's Blender threads); a batch-queue job
+    may own fewer CPUs than the node has, so the share is taken from the CPUs this process may use.
+    """
+    total = os.cpu_count() or 1
+    usable = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else total
+    share = max(1, usable // max(1, workers_on_host))
+    return max(1, math.ceil(total / share))
+
+
 def _context(spec: TaskSpec):
     from ..graph import StageContext
     from ..project.io import project_from_raw
@@ -124,8 +138,8 @@ def _context(spec: TaskSpec):
         stage = spec.stage()
         progress = Progress()
         progress.start(stage.name, total=1, message=stage.title)  # stages may post messages to their task
-        jobs = max(1, int(spec.jobs_by_host.get(_worker_host(), 1)))
-        ctx = StageContext(project, cache, spec.key, upstream, progress, RemoteToken(spec.cancel_event), jobs,
+        ctx = StageContext(project, cache, spec.key, upstream, progress, RemoteToken(spec.cancel_event),
+                           worker_jobs(int(spec.jobs_by_host.get(_worker_host(), 1))),
                            inputs=dict(spec.inputs))
         _STATE[spec.key] = (stage, ctx)
         return stage, ctx

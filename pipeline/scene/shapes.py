@@ -20,7 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
-RESOURCE_DIR = Path(__file__).resolve().parents[2] / "resources" / "shapes"
+from ..resources import resource_dir
+
+RESOURCE_DIR = resource_dir("shapes")
 SHIPPED = {"steins": "steins.obj", "toutatis": "4179toutatis.obj", "gaspra": "951gaspra.obj"}
 ICOSAHEDRON_EDGE = 1.0514622242382672  # edge of the unit-circumradius icosahedron
 
