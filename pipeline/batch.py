@@ -19,6 +19,7 @@ import json
 import logging
 import os
 import shutil
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -34,6 +35,7 @@ from . import report as rep
 
 log = logging.getLogger("sispo.batch")
 MARKER = ".sispo-results"
+_REPORT_LOCK = threading.Lock()  # matplotlib is not thread-safe; study runs driven at once report in turn
 
 
 @dataclass
@@ -180,7 +182,9 @@ def _run_one(run: StudyRun, folder: Path, graph: Graph, cache: Cache, *, stages,
                "stages": {r.name: graph.stages[r.name].summary(r.entry) for r in records if r.entry is not None}}
     atomic_write_text(folder / "summary.json", json.dumps(summary, indent=1))
     if run.project.model.output.report:
-        atomic_write_text(folder / "report.html", _run_report(run, graph, records, manifest, cache, progress, token))
+        with _REPORT_LOCK:
+            html = _run_report(run, graph, records, manifest, cache, progress, token)
+        atomic_write_text(folder / "report.html", html)
     return RunOutcome(run, folder, records, status, error)
 
 

@@ -229,3 +229,20 @@ def test_cancel_stops_cluster_tasks_and_their_blender_workers(baseline, cluster,
     cache = Cache(tmp_path / "cache")
     stages = {cache.get(k).meta["stage"] for k in cache.keys()}
     assert "scene" in stages and "render" not in stages  # no frame was committed after the cancel
+    # the same executor runs the next batch (the GUI's Retry): the cancel belonged to the first one only
+    again = run_batch(project, stages=STAGES, cache_dir=tmp_path / "cache", out_dir=tmp_path / "out",
+                      executor=dask_executor)
+    assert again.status == "ok", again.runs[0].error
+    assert_same_cache(baseline["single"][1], tmp_path / "cache")
+
+
+@pytest.mark.slow
+def test_full_quick_on_cluster_is_identical_to_local(dask_executor, quick_copy, tmp_path):
+    """quick.sispo as shipped (40 frames, every stage, single-unit stages as one task each)."""
+    local = run_batch(quick_copy, cache_dir=tmp_path / "local-cache", out_dir=tmp_path / "local-out")
+    assert local.status == "ok", local.runs[0].error
+    remote = run_batch(quick_copy, cache_dir=tmp_path / "cache", out_dir=tmp_path / "out", executor=dask_executor)
+    assert remote.status == "ok", remote.runs[0].error
+    assert keys(remote) == keys(local)
+    assert summaries(remote) == summaries(local)
+    assert_same_cache(tmp_path / "local-cache", tmp_path / "cache")

@@ -57,33 +57,47 @@ def test_unreachable_scheduler_is_one_clear_error():
     assert text.startswith(f"--scheduler {address}: no Dask scheduler answered within 1 s") and "\n" not in text
 
 
-@pytest.fixture
-def lab_server(tmp_path):
+def _start_lab(tmp_path: Path, worker_prefix: list[str] | None = None):
     """``dask scheduler`` and ``dask worker --nworkers 2 --nthreads 1``, as in docs/cluster.md."""
     port = _free_port()
     address = f"tcp://127.0.0.1:{port}"
     logs = tmp_path / "dask-logs"
-    logs.mkdir()
+    logs.mkdir(exist_ok=True)
     procs = [subprocess.Popen([DASK, "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
                               stdout=subprocess.DEVNULL, stderr=open(logs / "scheduler.log", "w"))]
-    procs.append(subprocess.Popen([DASK, "worker", address, "--nworkers", "2", "--nthreads", "1", "--no-dashboard",
-                                   "--local-directory", str(tmp_path / "dask-scratch")],
-                                  stdout=subprocess.DEVNULL, stderr=open(logs / "worker.log", "w")))
-    try:
-        from distributed import Client
+    worker = [DASK, "worker", address, "--nworkers", "2", "--nthreads", "1", "--no-dashboard",
+              "--local-directory", str(tmp_path / "dask-scratch")]
+    procs.append(subprocess.Popen((worker_prefix or []) + worker, stdout=subprocess.DEVNULL,
+                                  stderr=open(logs / "worker.log", "w")))
+    return address, procs
 
-        with Client(address, timeout="30s") as client:
-            client.wait_for_workers(2, timeout=60)
+
+def _stop_lab(procs) -> None:
+    for proc in reversed(procs):
+        proc.terminate()
+    for proc in reversed(procs):
+        try:
+            proc.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+def _wait_for_workers(address: str, n: int) -> None:
+    from distributed import Client
+
+    with Client(address, timeout="30s") as client:
+        client.wait_for_workers(n, timeout=60)
+
+
+@pytest.fixture
+def lab_server(tmp_path):
+    address, procs = _start_lab(tmp_path)
+    try:
+        _wait_for_workers(address, 2)
         yield address
     finally:
-        for proc in reversed(procs):
-            proc.terminate()
-        for proc in reversed(procs):
-            try:
-                proc.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+        _stop_lab(procs)
 
 
 def test_lab_server_example_runs_as_written(quick_copy, tmp_path, lab_server):
@@ -101,6 +115,27 @@ def test_lab_server_example_runs_as_written(quick_copy, tmp_path, lab_server):
     assert again.returncode == 0, again.stderr
     first = again.stdout.splitlines()[0]
     assert first.startswith("main: ok") and [w for w in first.split() if w in ("cached", "done")] == ["cached"] * 4
+
+
+def test_cache_not_shared_with_the_workers_is_exit_2(quick_copy, tmp_path):
+    """Workers in their own mount namespace, where the cache folder is an empty tmpfs: they cannot see it."""
+    cache = tmp_path / "cache"
+    cache.mkdir()
+    probe = subprocess.run(["unshare", "-m", "--propagation", "private", "true"], capture_output=True)
+    if probe.returncode != 0:
+        pytest.skip("needs unshare -m (root) to give the workers a filesystem of their own")
+    hide = ["unshare", "-m", "--propagation", "private", "sh", "-c", f'mount -t tmpfs tmpfs "{cache}" && exec "$0" "$@"']
+    address, procs = _start_lab(tmp_path, hide)
+    try:
+        _wait_for_workers(address, 2)
+        res = _sispo("--batch", quick_copy, "--scheduler", address, "--cache", cache, "--out", tmp_path / "o", "-q")
+    finally:
+        _stop_lab(procs)
+    assert res.returncode == 2
+    line = res.stderr.strip().splitlines()
+    assert len(line) == 1 and line[0].startswith(f"sispo: error: --cache {cache.resolve()}: 2 of 2 Dask workers (e.g. tcp://")
+    assert line[0].endswith("do not see this folder; put the cache on a filesystem shared by this machine and the workers")
+    assert not (tmp_path / "o").exists()
 
 
 def test_laptop_local_cluster_form(quick_copy, tmp_path):

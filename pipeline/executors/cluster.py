@@ -18,6 +18,7 @@ from __future__ import annotations
 import logging
 import os
 import re
+import threading
 import uuid
 from typing import Iterator
 
@@ -79,8 +80,8 @@ class DaskExecutor(Executor):
         self.connect_timeout_s = connect_timeout_s
         self.client = None
         self._cluster = None
-        self._cancel_name = f"sispo-cancel-{uuid.uuid4().hex}"
-        self._cancel_event = None
+        self._cancel_events: dict[int, tuple] = {}  # id(token) -> (token, distributed.Event): one per batch
+        self._events_lock = threading.Lock()
         self._checked: set[str] = set()
         self._ran: set[str] = set()
 
@@ -109,12 +110,22 @@ class DaskExecutor(Executor):
                                     f"{self.connect_timeout_s:g} s ({reason})") from None
         threads = sum(w.get("nthreads", 1) for w in self.client.scheduler_info()["workers"].values())
         self.parallel_runs = max(2, min(32, threads))
-        self._cancel_event = distributed.Event(self._cancel_name, client=self.client)
         return self
+
+    def _cancel_event(self, token):
+        """The Dask event that tells the workers running tasks for ``token`` to stop."""
+        import distributed
+
+        with self._events_lock:  # the token is kept with its event, so its id is not reused meanwhile
+            if id(token) not in self._cancel_events:
+                event = distributed.Event(f"sispo-cancel-{uuid.uuid4().hex}", client=self.client)
+                self._cancel_events[id(token)] = (token, event)
+            return self._cancel_events[id(token)][1]
 
     def close(self) -> None:
         """Close the client, and the cluster when this executor started it."""
         client, cluster, self.client, self._cluster = self.client, self._cluster, None, None
+        self._cancel_events.clear()
         if client is not None:
             client.close()
         if cluster is not None:
@@ -159,7 +170,7 @@ class DaskExecutor(Executor):
         self._ran.add(ctx.key)
         return TaskSpec(type(stage), ctx.key, {n: e.key for n, e in ctx.upstream.items()}, project.raw,
                         str(project.path.resolve()) if project.path else None, str(ctx.cache.root.resolve()),
-                        dict(ctx.inputs), self._cancel_name, hosts)
+                        dict(ctx.inputs), self._cancel_event(ctx.token).name, hosts)
 
     def _submit(self, fn, spec: TaskSpec, arg, label: str):
         return self.client.submit(fn, spec, arg, key=f"{label}-{spec.key[:10]}-{uuid.uuid4().hex[:8]}",
@@ -172,7 +183,7 @@ class DaskExecutor(Executor):
         pending = set(futures)
         while pending:
             if ctx.token.cancelled:
-                self._cancel_event.set()  # running tasks stop their Blender workers
+                self._cancel_event(ctx.token).set()  # running tasks stop their Blender workers
                 self.client.cancel(list(pending))
                 raise Cancelled(ctx.token.reason or "cancelled")
             try:
