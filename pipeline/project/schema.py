@@ -281,23 +281,46 @@ class Compression(Section):
 
 
 class Reconstruction(Section):
-    """Structure-from-Motion and meshing."""
+    """Structure-from-Motion (pycolmap), dense stereo and meshing of the received frames."""
 
     enabled: bool = True
-    max_features: integer(ge=64, le=1_000_000) = 8192
+    contrast: Literal["stretch", "clahe", "none"] = Field(
+        "stretch", description="Monotonic contrast stretch of each frame before feature extraction.")
+    max_features: integer(ge=64, le=1_000_000) = Field(8192, description="SIFT features per frame at most.")
+    peak_threshold: number(gt=0, le=1) = Field(0.002, description="SIFT peak threshold (on the stretched frame).")
     matcher: Literal["sequential", "exhaustive", "spatial"] = "sequential"
-    overlap: integer(ge=1, le=1000) = 10
-    mappers: list[Literal["incremental", "global", "prior", "known_poses"]] = ["incremental"]
-    prior_sigma: Length = "10 m"
-    dense: Literal["none", "sgbm", "colmap"] = "sgbm"
+    overlap: integer(ge=1, le=1000) = Field(10, description="Sequential matching: neighbours per frame.")
+    quadratic_overlap: bool = Field(True, description="Sequential matching: also frames 2^k apart.")
+    mappers: list[Literal["incremental", "global", "prior", "known_poses"]] = Field(
+        ["incremental", "global", "known_poses"], min_length=1,
+        description="Candidates computed; the chosen one is picked by observable quality only.")
+    prior_sigma: Length = Field("10 m", description="Position prior sigma of the 'prior' mapper (and spatial matching).")
+    pose_position_error: quantity("length", ge=0.0) = Field(
+        "0 m", description="'known_poses': sigma of the camera-position error added to the simulated poses.")
+    pose_angle_error: quantity("angle", ge=0.0) = Field(
+        "0 deg", description="'known_poses': sigma of the attitude error (per axis) added to the simulated poses.")
+    dense: Literal["none", "sgbm", "colmap"] = Field(
+        "sgbm", description="'sgbm': OpenCV semi-global matching on rectified pairs (CPU); 'colmap': PatchMatch (CUDA only).")
+    dense_baseline: quantity("angle", gt=0.0) = Field("5 deg", description="Target view-angle change of a stereo pair.")
+    dense_max_pairs: integer(ge=1, le=100_000) = Field(200, description="Stereo pairs at most (evenly spread).")
     mesh: Literal["none", "poisson"] = "poisson"
+    poisson_depth: Optional[integer(ge=5, le=14)] = Field(
+        None, description="Octree depth of the Poisson reconstruction; default: cells of about two point spacings.")
+    mesh_max_faces: integer(ge=1000, le=50_000_000) = Field(200_000, description="Mesh decimated (QEM) above this.")
+    seed: integer(ge=0) = 0
 
 
 class Evaluation(Section):
     """Scoring of reconstructions against the truth."""
 
-    tolerance: number(gt=0, le=1) = Field(0.01, description="Distance threshold as a fraction of the body radius.")
-    sample_points: integer(ge=100, le=100_000_000) = 200_000
+    enabled: bool = True
+    tolerance: number(gt=0, le=1) = Field(0.01, description="Distance threshold tau as a fraction of the body radius.")
+    sample_points: integer(ge=100, le=100_000_000) = Field(
+        200_000, description="Area-uniform samples on the truth (and on the reconstructed mesh).")
+    icp: bool = Field(True, description="Refine the camera-based alignment by ICP on the surface.")
+    visibility_raster: integer(ge=32, le=4096) = Field(
+        256, description="Raster size of the occlusion and shadow tests (pixels across the body).")
+    seed: integer(ge=0) = 0
 
 
 class Output(Section):

@@ -1,9 +1,9 @@
 """Stage registry.
 
 The pipeline's stages, in order, are scene -> render -> compose -> compress
--> reconstruct -> evaluate. :data:`PLANNED` lists them all; only those in
-:func:`available_stages` are implemented in this version, and the batch mode
-says so plainly when a project asks for one that is not.
+-> reconstruct -> evaluate. :data:`PLANNED` lists them all; all are implemented
+(:func:`available_stages`); the batch mode says so plainly when a project asks
+for a stage that does not exist.
 """
 
 from __future__ import annotations
@@ -17,10 +17,12 @@ def available_stages() -> list[Stage]:
     """Instances of the implemented stages, in pipeline order."""
     from .compose import ComposeStage
     from .compress import CompressStage
+    from .evaluate import EvaluateStage
+    from .reconstruct import ReconstructStage
     from .render import RenderStage
     from .scene import SceneStage
 
-    return [SceneStage(), RenderStage(), ComposeStage(), CompressStage()]
+    return [SceneStage(), RenderStage(), ComposeStage(), CompressStage(), ReconstructStage(), EvaluateStage()]
 
 
 def default_graph() -> Graph:

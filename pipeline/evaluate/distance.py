@@ -1,0 +1,137 @@
+"""Exact point-to-triangle distances to a mesh (not vertex-to-vertex), vectorised with NumPy.
+
+The closest point on one triangle follows Ericson, *Real-Time Collision Detection* (2005), 5.1.5
+(Voronoi regions of vertices, edges and face). The closest triangle is found with a k-d tree on
+triangle centroids and a bound that makes the answer exact: a triangle whose centroid is at distance D
+from the query and whose vertices lie within r of its centroid is at least D - r away. Faces are grouped
+by r (classes a factor of 4 apart) so one large face does not loosen the bound for all others; a query
+whose k nearest centroids do not prove the minimum falls back to a ball query of radius d* + r.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+CHUNK = 20_000
+
+
+def closest_on_triangles(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """Closest points on triangles (a, b, c) to points p; all arrays (..., 3), broadcast together."""
+    ab, ac, ap = b - a, c - a, p - a
+    d1, d2 = np.einsum("...i,...i", ab, ap), np.einsum("...i,...i", ac, ap)
+    bp = p - b
+    d3, d4 = np.einsum("...i,...i", ab, bp), np.einsum("...i,...i", ac, bp)
+    cp = p - c
+    d5, d6 = np.einsum("...i,...i", ab, cp), np.einsum("...i,...i", ac, cp)
+    va, vb, vc = d3 * d6 - d5 * d4, d5 * d2 - d1 * d6, d1 * d4 - d3 * d2
+    tiny = 1e-300
+    with np.errstate(invalid="ignore", divide="ignore"):
+        denom = 1.0 / np.where(np.abs(va + vb + vc) > tiny, va + vb + vc, tiny)
+        v, w = vb * denom, vc * denom
+        out = a + ab * v[..., None] + ac * w[..., None]  # interior of the face
+        t_bc = (d4 - d3) / np.where((d4 - d3) + (d5 - d6) != 0, (d4 - d3) + (d5 - d6), tiny)
+        out = np.where(((va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0))[..., None], b + (c - b) * t_bc[..., None], out)
+        t_ac = d2 / np.where(d2 - d6 != 0, d2 - d6, tiny)
+        out = np.where(((vb <= 0) & (d2 >= 0) & (d6 <= 0))[..., None], a + ac * t_ac[..., None], out)
+        out = np.where(((d6 >= 0) & (d5 <= d6))[..., None], c, out)
+        t_ab = d1 / np.where(d1 - d3 != 0, d1 - d3, tiny)
+        out = np.where(((vc <= 0) & (d1 >= 0) & (d3 <= 0))[..., None], a + ab * t_ab[..., None], out)
+        out = np.where(((d3 >= 0) & (d4 <= d3))[..., None], b, out)
+        out = np.where(((d1 <= 0) & (d2 <= 0))[..., None], a, out)
+    return out
+
+
+class MeshDistance:
+    """Exact unsigned/signed distances from points to one triangle mesh.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float64 array [m]
+    faces : (m, 3) int array
+    """
+
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray, k: int = 8):
+        from scipy.spatial import cKDTree
+
+        self.vertices = np.asarray(vertices, np.float64)
+        self.faces = np.asarray(faces, np.int64)
+        tri = self.vertices[self.faces]
+        self.centroids = tri.mean(axis=1)
+        radius = np.linalg.norm(tri - self.centroids[:, None, :], axis=2).max(axis=1)
+        normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        self.normals = normals / np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-300)
+        base = max(float(np.median(radius)), 1e-300)
+        cls = np.maximum(0, np.ceil(np.log(np.maximum(radius, base) / base) / np.log(4.0))).astype(int)
+        self.groups = []
+        for c in np.unique(cls):
+            idx = np.nonzero(cls == c)[0]
+            self.groups.append((idx, cKDTree(self.centroids[idx]), float(radius[idx].max()), min(k, len(idx))))
+
+    def _exact(self, pts: np.ndarray, cand: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Best of candidate faces (n, k) for each point: distance, closest point, face index."""
+        tri = self.vertices[self.faces[cand]]
+        q = closest_on_triangles(pts[:, None, :], tri[..., 0, :], tri[..., 1, :], tri[..., 2, :])
+        d = np.linalg.norm(q - pts[:, None, :], axis=2)
+        j = np.argmin(d, axis=1)
+        rows = np.arange(len(pts))
+        return d[rows, j], q[rows, j], cand[rows, j]
+
+    def _group(self, pts: np.ndarray, idx: np.ndarray, tree, r_max: float, k: int, exact_below: float):
+        """Exact nearest face of one radius class: k nearest centroids, widened until the bound holds
+        (or until the bound alone shows the distance exceeds ``exact_below``)."""
+        n = len(pts)
+        d, q, f = np.full(n, np.inf), np.zeros((n, 3)), np.zeros(n, np.int64)
+        todo = np.arange(n)
+        while len(todo):
+            kk = min(k, len(idx))
+            dc, nn = tree.query(pts[todo], k=kk, workers=-1)
+            dc, nn = dc.reshape(len(todo), -1), nn.reshape(len(todo), -1)
+            d[todo], q[todo], f[todo] = self._exact(pts[todo], idx[nn])
+            if kk == len(idx):
+                break
+            bound = dc[:, -1] - r_max  # no face outside the k nearest centroids is nearer than this
+            todo = todo[(d[todo] > bound) & (bound < exact_below)]
+            k *= 4
+        return d, q, f
+
+    def query(self, points: np.ndarray, exact_below: float = np.inf) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Distance [m], closest point (n, 3) and face index of each point.
+
+        Distances are exact; with ``exact_below`` a distance already proven larger than it may be an
+        upper bound (enough for a threshold test, much faster for points far from the mesh).
+        """
+        points = np.asarray(points, np.float64)
+        n = len(points)
+        best_d = np.full(n, np.inf)
+        best_q = np.zeros((n, 3))
+        best_f = np.zeros(n, np.int64)
+        for start in range(0, n, CHUNK):
+            sl = slice(start, min(n, start + CHUNK))
+            pts = points[sl]
+            for idx, tree, r_max, k in self.groups:
+                d, q, f = self._group(pts, idx, tree, r_max, k, exact_below)
+                better = d < best_d[sl]
+                best_d[sl][better] = d[better]
+                best_q[sl][better] = q[better]
+                best_f[sl][better] = f[better]
+        return best_d, best_q, best_f
+
+    def signed(self, points: np.ndarray) -> np.ndarray:
+        """Signed distance [m]: positive outside (along the closest face's normal), negative inside.
+
+        The sign comes from the closest face's normal; near edges and vertices of a sharp crease it can
+        be wrong for points very close to the surface (the magnitude is exact either way).
+        """
+        d, q, f = self.query(points)
+        side = np.einsum("ij,ij->i", np.asarray(points, float) - q, self.normals[f])
+        return np.where(side < 0, -d, d)
+
+
+def brute_force_distance(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Reference distances by testing every face (O(n m)); for tests on small meshes."""
+    tri = np.asarray(vertices, float)[np.asarray(faces)]
+    out = np.empty(len(points))
+    for i, p in enumerate(np.asarray(points, float)):
+        q = closest_on_triangles(p[None, :], tri[:, 0], tri[:, 1], tri[:, 2])
+        out[i] = np.linalg.norm(q - p, axis=1).min()
+    return out

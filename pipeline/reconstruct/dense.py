@@ -1,0 +1,184 @@
+"""CPU dense stereo: OpenCV semi-global matching on rectified frame pairs with the recovered poses.
+
+For each registered frame the partner is the later frame whose viewing direction (from the sparse
+cloud's centre) differs by closest to ``dense_baseline`` (~5 degrees). A narrow-angle camera looking at a
+body far away sees disparities of hundreds of pixels and, after rectification, the body moved off the
+frame; so the rectified principal points are chosen per image to put the sparse cloud's centre in the
+middle of both rectified frames, which makes the disparity search range small and known from the sparse
+points. SGBM's own left-right check (``disp12MaxDiff``) rejects inconsistent pixels; a box gate on the
+sparse cloud and a two-pair support test during voxel fusion remove the rest.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from .frames import Intrinsics
+
+
+def choose_pairs(centres: np.ndarray, centre: np.ndarray, baseline_rad: float, max_pairs: int) -> list[tuple[int, int]]:
+    """Index pairs (i, j), j > i in frame order, whose view directions differ by about ``baseline_rad``."""
+    dirs = centres - centre
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    pairs = []
+    for i in range(len(dirs) - 1):
+        ang = np.arccos(np.clip(dirs[i + 1:] @ dirs[i], -1.0, 1.0))
+        j = int(np.argmin(np.abs(ang - baseline_rad)))
+        if 0.4 * baseline_rad <= ang[j] <= 2.5 * baseline_rad:
+            pairs.append((i, i + 1 + j))
+    if len(pairs) > max_pairs:
+        keep = np.linspace(0, len(pairs) - 1, max_pairs).round().astype(int)
+        pairs = [pairs[k] for k in sorted(set(keep))]
+    return pairs
+
+
+def _rectify(intr: Intrinsics, Ri, ti, Rj, tj, points: np.ndarray):
+    """Rectification of pair (i, j) centred on the sparse points; None when it cannot be made."""
+    import cv2
+
+    K = _opencv_k(intr)
+    R_rel = Rj @ Ri.T
+    T_rel = tj - R_rel @ ti
+    size = (intr.width, intr.height)
+    R1, R2, P1, P2, *_ = cv2.stereoRectify(K, np.zeros(5), K, np.zeros(5), size, R_rel, T_rel, flags=0, alpha=-1)
+    f = float(P1[0, 0])
+    x1 = (R1 @ (Ri @ points.T + ti[:, None])).T
+    x2 = (R2 @ (Rj @ points.T + tj[:, None])).T
+    if np.any(x1[:, 2] <= 0) or np.any(x2[:, 2] <= 0):
+        return None
+    u1, v1 = f * x1[:, 0] / x1[:, 2], f * x1[:, 1] / x1[:, 2]
+    u2 = f * x2[:, 0] / x2[:, 2]
+    baseline = float(-P2[0, 3] / P2[0, 0])  # camera j sits at +baseline along the rectified x of camera i
+    cx1 = (intr.width - 1) / 2.0 - float(np.median(u1))
+    cx2 = (intr.width - 1) / 2.0 - float(np.median(u2))
+    cy = (intr.height - 1) / 2.0 - float(np.median(v1))
+    disp = (u1 + cx1) - (u2 + cx2)
+    return {"R1": R1, "R2": R2, "f": f, "cx1": cx1, "cx2": cx2, "cy": cy, "baseline": baseline,
+            "disp_range": (float(np.percentile(disp, 1)), float(np.percentile(disp, 99)))}
+
+
+def _opencv_k(intr: Intrinsics) -> np.ndarray:
+    """K in OpenCV's pixel convention (centre of the top-left pixel at 0, not 0.5 as in COLMAP)."""
+    K = intr.matrix.copy()
+    K[0, 2] -= 0.5
+    K[1, 2] -= 0.5
+    return K
+
+
+def _remap(image: np.ndarray, intr: Intrinsics, R: np.ndarray, f: float, cx: float, cy: float) -> np.ndarray:
+    import cv2
+
+    P = np.array([[f, 0.0, cx], [0.0, f, cy], [0.0, 0.0, 1.0]])
+    mx, my = cv2.initUndistortRectifyMap(_opencv_k(intr), np.zeros(5), R, P, (intr.width, intr.height), cv2.CV_32FC1)
+    return cv2.remap(image, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+
+
+def pair_points(left: np.ndarray, right: np.ndarray, intr: Intrinsics, Ri, ti, Rj, tj, points: np.ndarray,
+                max_points: int = 150_000) -> tuple[np.ndarray, dict]:
+    """3D points (model frame) from one stereo pair; returns (points (n, 3), facts)."""
+    import cv2
+
+    rect = _rectify(intr, Ri, ti, Rj, tj, points)
+    if rect is None:
+        return np.zeros((0, 3)), {"skipped": "sparse points behind a camera"}
+    if rect["baseline"] < 0:  # make the left image the one with the larger rectified x
+        return pair_points(right, left, intr, Rj, tj, Ri, ti, points, max_points)
+    lo, hi = rect["disp_range"]
+    span = hi - lo
+    margin = max(8.0, 0.25 * span)
+    min_disp = int(math.floor(lo - margin))
+    num_disp = int(16 * math.ceil((hi - lo + 2 * margin) / 16.0))
+    if num_disp > 512:
+        return np.zeros((0, 3)), {"skipped": f"disparity range {num_disp} px too wide"}
+    f, cy = rect["f"], rect["cy"]
+    left_r = _remap(left, intr, rect["R1"], f, rect["cx1"], cy)
+    right_r = _remap(right, intr, rect["R2"], f, rect["cx2"], cy)
+    block = 5
+    sgbm = cv2.StereoSGBM_create(minDisparity=min_disp, numDisparities=num_disp, blockSize=block,
+                                 P1=8 * block * block, P2=32 * block * block, disp12MaxDiff=1, uniquenessRatio=10,
+                                 speckleWindowSize=60, speckleRange=2, mode=cv2.STEREO_SGBM_MODE_SGBM_3WAY)
+    disp = sgbm.compute(left_r, right_r).astype(np.float32) / 16.0
+    valid = (disp > min_disp) & (left_r > 8)
+    ys, xs = np.nonzero(valid)
+    if len(xs) > max_points:
+        keep = np.random.default_rng(0).choice(len(xs), max_points, replace=False)
+        ys, xs = ys[keep], xs[keep]
+    d = disp[ys, xs] - (rect["cx1"] - rect["cx2"])
+    ok = d > 1e-3
+    ys, xs, d = ys[ok], xs[ok], d[ok]
+    z = f * rect["baseline"] / d
+    rect_pts = np.stack([(xs - rect["cx1"]) * z / f, (ys - cy) * z / f, z], axis=1)
+    cam = rect_pts @ rect["R1"]  # rectified -> camera i (R1 maps camera i to rectified)
+    model = (cam - ti) @ Ri  # camera i -> model frame
+    return model, {"pixels": int(valid.sum()), "disparities": num_disp}
+
+
+def box_gate(points: np.ndarray, sparse: np.ndarray, grow: float = 0.25) -> np.ndarray:
+    """Mask of points inside the sparse cloud's robust box grown by ``grow`` of its size."""
+    lo, hi = np.percentile(sparse, 1, axis=0), np.percentile(sparse, 99, axis=0)
+    pad = grow * (hi - lo).max()
+    return np.all((points >= lo - pad) & (points <= hi + pad), axis=1)
+
+
+def fuse(clouds: list[np.ndarray], views: list[np.ndarray], voxel: float, min_support: int) -> tuple[np.ndarray, np.ndarray]:
+    """Voxel fusion: mean point and view direction per voxel seen by at least ``min_support`` pairs."""
+    if not clouds:
+        return np.zeros((0, 3)), np.zeros((0, 3))
+    pts = np.concatenate(clouds)
+    view = np.concatenate([np.broadcast_to(v, c.shape) for c, v in zip(clouds, views)])
+    pair = np.concatenate([np.full(len(c), k) for k, c in enumerate(clouds)])
+    cells = np.floor((pts - pts.min(axis=0)) / voxel).astype(np.int64)
+    _, cell_id = np.unique(cells, axis=0, return_inverse=True)
+    cell_id = cell_id.ravel()
+    n_cells = int(cell_id.max()) + 1
+    support = np.zeros(n_cells, np.int64)
+    _, first = np.unique(cell_id * (len(clouds) + 1) + pair, return_index=True)
+    np.add.at(support, cell_id[first], 1)
+    count = np.bincount(cell_id, minlength=n_cells).astype(float)
+    mean = np.stack([np.bincount(cell_id, pts[:, a], n_cells) for a in range(3)], axis=1) / count[:, None]
+    vmean = np.stack([np.bincount(cell_id, view[:, a], n_cells) for a in range(3)], axis=1)
+    keep = support >= min_support
+    vmean = vmean[keep]
+    return mean[keep], vmean / np.maximum(np.linalg.norm(vmean, axis=1, keepdims=True), 1e-30)
+
+
+def dense_cloud(model: dict, images: Path, intr: Intrinsics, cfg, token, progress=None) -> tuple[np.ndarray, np.ndarray, dict]:
+    """Fused dense points and unit view directions (model frame) from SGBM pairs; plus facts.
+
+    ``model`` is :func:`pipeline.reconstruct.sfm.model_arrays` of the chosen sparse model.
+    """
+    import cv2
+
+    sparse = model["points"]
+    if len(sparse) < 10 or len(model["names"]) < 2:
+        return np.zeros((0, 3)), np.zeros((0, 3)), {"pairs": 0, "note": "too few sparse points or frames"}
+    centre = np.median(sparse, axis=0)
+    pairs = choose_pairs(model["centres"], centre, cfg.dense_baseline, cfg.dense_max_pairs)
+    clouds, views, skipped = [], [], 0
+    footprints = []
+    for k, (i, j) in enumerate(pairs):
+        token.check()
+        left = cv2.imread(str(images / f"{model['names'][i]}.png"), cv2.IMREAD_GRAYSCALE)
+        right = cv2.imread(str(images / f"{model['names'][j]}.png"), cv2.IMREAD_GRAYSCALE)
+        pts, facts = pair_points(left, right, intr, model["R"][i], model["t"][i], model["R"][j], model["t"][j], sparse)
+        if "skipped" in facts:
+            skipped += 1
+            continue
+        pts = pts[box_gate(pts, sparse)]
+        if len(pts):
+            clouds.append(pts)
+            direction = model["centres"][i] - pts.mean(axis=0)
+            views.append(direction / np.linalg.norm(direction))
+            footprints.append(np.linalg.norm(model["centres"][i] - centre) / intr.f_px)
+        if progress:
+            progress(k + 1, len(pairs))
+    raw = int(sum(len(c) for c in clouds))
+    if not clouds:
+        return np.zeros((0, 3)), np.zeros((0, 3)), {"pairs": len(pairs), "skipped": skipped, "raw_points": 0}
+    voxel = 1.5 * float(np.median(footprints))
+    points, view = fuse(clouds, views, voxel, min_support=2 if len(clouds) >= 3 else 1)
+    return points, view, {"pairs": len(pairs), "skipped": skipped, "raw_points": raw, "fused_points": int(len(points)),
+                          "voxel": voxel}

@@ -1,0 +1,212 @@
+"""Evaluate stage: every reconstruction candidate scored against the truth mesh.
+
+Per candidate (sparse points) and for the chosen candidate's mesh: the alignment to the body-fixed frame
+(:mod:`pipeline.evaluate.align`), accuracy, completeness over the observed and the whole surface,
+F-score, chamfer and Hausdorff distances in metres and % of the volume-equivalent radius R
+(:mod:`pipeline.evaluate.metrics`), and camera position/rotation errors.
+
+Files written: ``recon_error.ply`` (the chosen mesh, or its points, in the body frame with per-vertex
+``error_m``, the signed exact distance to the truth), ``truth_completeness.ply`` (the truth mesh with
+per-vertex ``distance_m`` to the reconstruction, ``covered`` (within tau) and ``observed``),
+``overlay.png`` (truth / error / completeness side by side) and ``errors.png`` (distance histograms).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from .. import report as rep
+from ..graph import Stage, StageContext, section_params
+
+
+class EvaluateStage(Stage):
+    """Scores against the truth."""
+
+    name = "evaluate"
+    title = "Evaluation against the truth"
+    STAGE_VERSION = 1
+    depends_on = ("scene", "reconstruct")
+
+    def params(self, model) -> dict:
+        inst = section_params(model.instrument)
+        return {"evaluation": section_params(model.evaluation),
+                "camera": {k: inst[k] for k in ("width", "height", "pixel_pitch", "focal_length")}}
+
+    def run(self, ctx: StageContext, folder: Path, items) -> dict:
+        recon = ctx.upstream["reconstruct"].result
+        if not ctx.model.evaluation.enabled:
+            return {"enabled": False, "reason": "evaluation disabled"}
+        if not recon.get("enabled", True) or recon.get("chosen") is None:
+            return {"enabled": False, "reason": "no reconstruction to evaluate"}
+        return self._evaluate(ctx, folder, recon)
+
+    def _evaluate(self, ctx: StageContext, folder: Path, recon: dict) -> dict:
+        import numpy as np
+
+        from ..evaluate import align, metrics, visibility
+        from ..evaluate.distance import MeshDistance
+        from ..evaluate.figures import error_histogram
+        from ..reconstruct.frames import Intrinsics
+        from ..scene.shapes import read_ply
+
+        cfg = ctx.model.evaluation
+        started = time.monotonic()
+        scene = dict(np.load(ctx.upstream["scene"].file("frames.npz")))
+        truth_v, truth_f = read_ply(ctx.upstream["scene"].file("truth.ply"))
+        radius = metrics.volume_radius(truth_v, truth_f)
+        tau = cfg.tolerance * radius
+        truth = MeshDistance(truth_v, truth_f)
+        samples, normals = metrics.sample_surface(truth_v, truth_f, cfg.sample_points, cfg.seed)
+        frames = sorted(int(n[1:]) for n in recon["keypoints"])
+        ctx.progress.message(self.name, "observed surface (occlusion and shadow)")
+        observed, seen = visibility.observed(samples, normals, scene, frames, Intrinsics.from_instrument(ctx.model.instrument),
+                                             cfg.visibility_raster)
+        timings = {"truth_s": time.monotonic() - started}
+        recon_dir = ctx.upstream["reconstruct"].path
+        candidates, transforms, distances = {}, {}, {}
+        for cand in recon["candidates"]:
+            if cand["status"] != "ok":
+                continue
+            ctx.token.check()
+            ctx.progress.message(self.name, f"scoring {cand['name']}")
+            t0 = time.monotonic()
+            arrays = dict(np.load(recon_dir / cand["folder"] / "model.npz"))
+            s, A, T, info = self._align(arrays, scene)
+            pts = align.apply(s, A, T, arrays["points"])
+            signed = truth.signed(pts)
+            comp = metrics.nearest_point_distance(samples, pts)
+            candidates[cand["name"]] = {
+                "metrics": metrics.scores(np.abs(signed), signed, comp, observed, radius, tau),
+                "alignment": _alignment_json(s, A, T, info),
+                "cameras": align.camera_errors(s, A, T, arrays["R"], arrays["centres"],
+                                               scene["R_cam_from_body"][arrays["frames"]],
+                                               scene["cam_pos_body_m"][arrays["frames"]]),
+                "seconds": time.monotonic() - t0}
+            transforms[cand["name"]], distances[f"{cand['name']} (sparse)"] = (s, A, T), np.abs(signed)
+        chosen = recon["chosen"]
+        result = {"enabled": True, "radius_m": radius, "tau_m": tau, "tolerance": cfg.tolerance, "chosen": chosen,
+                  "observed_fraction": float(observed.mean()), "seen_fraction": float(seen.mean()),
+                  "candidates": candidates, "sparse": candidates[chosen]["metrics"],
+                  "cameras": candidates[chosen]["cameras"], "alignment": candidates[chosen]["alignment"]}
+        mesh_file = recon_dir / "mesh.ply"
+        t0 = time.monotonic()
+        if mesh_file.exists():
+            ctx.progress.message(self.name, "scoring the mesh")
+            result.update(self._mesh(ctx, folder, mesh_file, transforms[chosen], truth, truth_v, truth_f, samples,
+                                     observed, radius, tau, distances, scene, frames))
+            result["metrics"] = result["mesh"]
+        else:
+            arrays = dict(np.load(recon_dir / "model.npz"))
+            pts = align.apply(*transforms[chosen], arrays["points"])
+            self._write_overlays(ctx, folder, pts, None, truth.signed(pts), truth_v, truth_f, samples, observed,
+                                 metrics.nearest_point_distance(truth_v, pts), tau, scene, frames)
+            result["metrics"] = result["sparse"]
+        timings["mesh_s"] = time.monotonic() - t0
+        (folder / "errors.png").write_bytes(error_histogram(distances, radius, tau))
+        result["timings_s"] = {**timings, "total_s": time.monotonic() - started}
+        return result
+
+    def _align(self, arrays, scene):
+        """Camera-based similarity only: ICP on a few hundred noisy sparse points drifts (measured: 0.6 deg
+        and 200 m away from the exact alignment of the known-poses model), so it refines meshes only."""
+        from ..evaluate import align
+
+        R_body = scene["R_cam_from_body"][arrays["frames"]]
+        c_body = scene["cam_pos_body_m"][arrays["frames"]]
+        s, A, T = align.from_cameras(arrays["R"], arrays["centres"], R_body, c_body)
+        return s, A, T, {"icp": None}
+
+    def _mesh(self, ctx, folder, mesh_file, transform, truth, truth_v, truth_f, samples, observed, radius, tau,
+              distances, scene, frames) -> dict:
+        import numpy as np
+        import trimesh
+
+        from ..evaluate import align, metrics
+        from ..evaluate.distance import MeshDistance
+
+        cfg = ctx.model.evaluation
+        mesh = trimesh.load(mesh_file, process=False, force="mesh")
+        s, A, T = transform
+        verts = align.apply(s, A, T, np.asarray(mesh.vertices, float))
+        faces = np.asarray(mesh.faces)
+        rs, _ = metrics.sample_surface(verts, faces, cfg.sample_points, cfg.seed + 1)
+        icp = None
+        if cfg.icp:  # refine on the surface itself (rigid: the scale stays the cameras')
+            s2, A2, T2, icp = align.icp(rs, truth, 1.0, np.eye(3), np.zeros(3), seed=cfg.seed)
+            verts, rs = align.apply(s2, A2, T2, verts), align.apply(s2, A2, T2, rs)
+            icp.update(rotation_deg=float(np.degrees(align.rotation_angle(A2))), translation_m=float(np.linalg.norm(T2)))
+        signed = truth.signed(rs)
+        recon = MeshDistance(verts, faces)
+        comp = np.empty(len(samples))  # exact where observed; elsewhere only "beyond tau" must be right
+        comp[observed] = recon.query(samples[observed])[0]
+        comp[~observed] = recon.query(samples[~observed], exact_below=2.0 * tau)[0]
+        distances["mesh"] = np.abs(signed)
+        vertex_err = truth.signed(verts)
+        self._write_overlays(ctx, folder, verts, faces, vertex_err, truth_v, truth_f, samples, observed,
+                             recon.query(truth_v, exact_below=2.0 * tau)[0], tau, scene, frames)
+        return {"mesh": metrics.scores(np.abs(signed), signed, comp, observed, radius, tau), "mesh_icp": icp,
+                "mesh_vertices": int(len(verts)), "mesh_faces": int(len(faces))}
+
+    def _write_overlays(self, ctx, folder, verts, faces, vertex_err, truth_v, truth_f, samples, observed,
+                        truth_dist, tau, scene, frames) -> None:
+        import numpy as np
+        from scipy.spatial import cKDTree
+
+        from ..evaluate.figures import overlay_figure
+        from ..reconstruct.surface import write_scalar_ply
+
+        write_scalar_ply(folder / "recon_error.ply", verts, scalars={"error_m": vertex_err}, faces=faces)
+        obs_v = observed[cKDTree(samples).query(truth_v, k=1)[1]]
+        write_scalar_ply(folder / "truth_completeness.ply", truth_v, faces=truth_f,
+                         scalars={"distance_m": truth_dist, "covered": (truth_dist <= tau).astype(float),
+                                  "observed": obs_v.astype(float)})
+        ca = frames[int(np.argmin(scene["distance_m"][frames]))]
+        png = overlay_figure(truth_v, truth_f, verts, faces, vertex_err, truth_dist, obs_v, tau,
+                             scene["cam_pos_body_m"][ca], seed=ctx.model.evaluation.seed)
+        (folder / "overlay.png").write_bytes(png)
+
+    def report(self, ctx: StageContext, entry) -> list[tuple[str, str]]:
+        r = entry.result
+        if not r.get("enabled"):
+            return [(self.title, f"<p>Not evaluated: {rep.escape(r.get('reason', ''))}.</p>")]
+        body = f"<p>R (volume-equivalent radius) = {r['radius_m']:.2f} m, tau = {r['tolerance'] * 100:g} % R = " \
+               f"{r['tau_m']:.3f} m; observed (lit and seen) share of the surface: {100 * r['observed_fraction']:.1f} %.</p>"
+        rows = []
+        sets = [(f"{name} (sparse)", c["metrics"]) for name, c in r["candidates"].items()]
+        if "mesh" in r:
+            sets.append((f"{r['chosen']} mesh", r["mesh"]))
+        for label, m in sets:
+            rows.append([label, f"{m['accuracy_median_m']:.3f} ({m['accuracy_median_pct_R']:.2f} %)",
+                         f"{m['accuracy_p95_m']:.3f} ({m['accuracy_p95_pct_R']:.2f} %)",
+                         f"{100 * m['completeness_observed']:.1f}", f"{100 * m['completeness_all']:.1f}",
+                         f"{m['fscore']:.3f}", f"{m['chamfer_m']:.3f}", f"{m['hausdorff_m']:.2f}"])
+        body += rep.table(["reconstruction", "accuracy median [m] (% R)", "accuracy p95 [m] (% R)",
+                           "completeness observed [%]", "completeness all [%]", "F-score", "chamfer [m]",
+                           "Hausdorff [m]"], rows, (3, 4, 5, 6, 7))
+        cam_rows = [[name, f"{c['cameras']['position_error_m_mean']:.2f}", f"{c['cameras']['rotation_error_deg_mean']:.4f}",
+                     f"{c['alignment']['scale']:.5g}"] for name, c in r["candidates"].items()]
+        body += rep.table(["candidate", "camera position error mean [m]", "rotation error mean [deg]",
+                           "alignment scale"], cam_rows, (1, 2, 3))
+        for name in ("overlay.png", "errors.png"):
+            path = entry.file(name)
+            if path.exists():
+                body += rep.img_tag(path.read_bytes(), name)
+        return [(self.title, body)]
+
+    def summary(self, entry) -> dict:
+        r = entry.result
+        if not r.get("enabled"):
+            return dict(r)
+        return {"chosen": r["chosen"], "radius_m": r["radius_m"], "tau_m": r["tau_m"], "metrics": r["metrics"],
+                "sparse": r["sparse"], "mesh": r.get("mesh"),
+                "camera_position_error_m_mean": r["cameras"]["position_error_m_mean"]}
+
+
+def _alignment_json(s, A, T, info) -> dict:
+    import numpy as np
+
+    from ..evaluate.align import rotation_angle
+
+    return {"scale": float(s), "rotation": np.asarray(A).tolist(), "rotation_deg": float(np.degrees(rotation_angle(A))),
+            "translation_m": np.asarray(T).tolist(), **info}

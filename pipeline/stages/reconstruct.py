@@ -1,0 +1,195 @@
+"""Reconstruct stage: pycolmap SfM on the received frames, CPU dense stereo, Poisson mesh.
+
+Files written:
+
+* ``sparse/`` — the chosen COLMAP model (``cameras.bin``, ``images.bin``, ``points3D.bin``; open it in
+  COLMAP's GUI with ``images/`` as the image folder);
+* ``images/`` — the frames as given to SIFT (received frames after the contrast stretch);
+* ``candidates/<mapper>/`` — every mapper's model, its points (``points.ply``) and ``model.npz``
+  (arrays of :func:`pipeline.reconstruct.sfm.model_arrays`);
+* ``model.npz``, ``sparse_points.ply`` — the chosen model's arrays and points;
+* ``dense_points.ply`` — fused SGBM points with normals (when dense stereo produced points);
+* ``mesh.ply``, ``mesh.obj``, ``mesh.glb`` — the trimmed Poisson mesh (model frame).
+
+Each step that fails falls back to the previous product with a note: no dense points -> Poisson on
+the sparse points; no mesh -> points only. The result lists candidates, counts (points, vertices,
+faces, as the thesis reported), timings and diagnoses.
+"""
+
+from __future__ import annotations
+
+import shutil
+import time
+from pathlib import Path
+
+from .. import report as rep
+from ..graph import Stage, StageContext, section_params
+
+MIN_DENSE_POINTS = 500
+
+
+class ReconstructStage(Stage):
+    """Structure-from-Motion, dense stereo and meshing."""
+
+    name = "reconstruct"
+    title = "Reconstruction"
+    STAGE_VERSION = 1
+    depends_on = ("scene", "compose", "compress")
+
+    def params(self, model) -> dict:
+        inst = section_params(model.instrument)
+        return {"reconstruction": section_params(model.reconstruction),
+                "camera": {k: inst[k] for k in ("width", "height", "pixel_pitch", "focal_length")}}
+
+    def run(self, ctx: StageContext, folder: Path, items) -> dict:
+        cfg = ctx.model.reconstruction
+        if not cfg.enabled:
+            return {"enabled": False}
+        work = ctx.cache.new_folder("reconstruct-work")
+        try:
+            return self._reconstruct(ctx, folder, work)
+        finally:
+            shutil.rmtree(work, ignore_errors=True)
+
+    def _reconstruct(self, ctx: StageContext, folder: Path, work: Path) -> dict:
+        import numpy as np
+
+        from ..reconstruct import diagnose, sfm
+        from ..reconstruct.frames import Intrinsics, prepare_images, received_frames
+
+        cfg, inst = ctx.model.reconstruction, ctx.model.instrument
+        intr = Intrinsics.from_instrument(inst)
+        scene = dict(np.load(ctx.upstream["scene"].file("frames.npz")))
+        say = lambda text: ctx.progress.message(self.name, text)  # noqa: E731
+        timings: dict[str, float] = {}
+        started = time.monotonic()
+        frames = received_frames(ctx.upstream["compress"], ctx.cache)
+        images = folder / "images"
+        facts = prepare_images(frames, images, cfg.contrast)
+        timings["prepare_s"] = time.monotonic() - started
+        say(f"features and matching ({len(frames)} frames)")
+        priors = {name: scene["cam_pos_body_m"][int(name[1:])] for name in frames} \
+            if ("prior" in cfg.mappers or cfg.matcher == "spatial") else None
+        counts = sfm.build_database(images, work / "database.db", intr, cfg, ctx.token, priors=priors,
+                                    threads=max(1, ctx.jobs) if ctx.jobs > 1 else -1)
+        timings["features_s"], timings["matching_s"] = counts.pop("features_s"), counts.pop("matching_s")
+        candidates, models = [], {}
+        for name in cfg.mappers:
+            say(f"mapper: {name}")
+            cand, model = sfm.run_mapper(name, work / "database.db", images, work, cfg, scene, ctx.token)
+            if model is not None:
+                out = folder / "candidates" / name
+                out.mkdir(parents=True, exist_ok=True)
+                model.write(out)
+                model.export_PLY(str(out / "points.ply"))
+                arrays = sfm.model_arrays(model)
+                np.savez(out / "model.npz", **arrays)
+                cand.folder = f"candidates/{name}"
+                models[name] = (model, arrays)
+            timings[f"mapper_{name}_s"] = cand.seconds
+            candidates.append(cand)
+        chosen = sfm.choose(candidates)
+        result = {"enabled": True, "frames": int(ctx.model.sampling.frames), "received": len(frames),
+                  "chosen": chosen.name if chosen else None, "candidates": [c.to_json() for c in candidates],
+                  **counts, "keypoints_mean": float(np.mean(list(counts["keypoints"].values()))) if frames else 0.0,
+                  "notes": []}
+        products = {"registered": 0, "points": 0, "dense_points": 0, "mesh_vertices": 0, "mesh_faces": 0}
+        if chosen is not None:
+            model, arrays = models[chosen.name]
+            (folder / "sparse").mkdir()
+            model.write(folder / "sparse")
+            model.export_PLY(str(folder / "sparse_points.ply"))
+            np.savez(folder / "model.npz", **arrays)
+            products.update(registered=chosen.registered, points=chosen.points)
+            products.update(self._surface(ctx, folder, work, arrays, images, intr, result["notes"], timings))
+        result.update(products)
+        result["timings_s"] = timings
+        features = None
+        if ctx.model.compression.codec not in ("png",) and frames:
+            say("feature yardstick: lossless vs received")
+            reference = {name: ctx.cache.get(key).file("science.png")
+                         for name, key in ctx.upstream["compose"].meta.get("items", {}).items()}
+            features = diagnose.feature_loss(reference, frames, cfg.contrast, cfg.max_features)
+            result["feature_yardstick"] = features
+        received_idx = [int(n[1:]) for n in frames]
+        result["diagnoses"] = diagnose.diagnoses(
+            frames_total=result["frames"], received=list(frames), black=[n for n, f in facts.items() if f["black"]],
+            registered=products["registered"], chosen=result["chosen"],
+            apparent_px=scene["apparent_diameter_px"][received_idx] if received_idx else np.zeros(0),
+            short_side_px=min(inst.width, inst.height), features=features, keypoints=counts["keypoints"],
+            candidates=result["candidates"], collinear=diagnose.collinearity(scene["cam_pos_body_m"]) < 0.02)
+        timings["total_s"] = time.monotonic() - started
+        return result
+
+    def _surface(self, ctx: StageContext, folder: Path, work: Path, arrays: dict, images: Path, intr,
+                 notes: list[str], timings: dict) -> dict:
+        """Dense points and the mesh of the chosen model, falling back step by step."""
+        from ..reconstruct import surface
+        from ..reconstruct.dense import dense_cloud
+
+        cfg = ctx.model.reconstruction
+        out = {}
+        points, view = arrays["points"], arrays["view_dir"]
+        source = "sparse"
+        started = time.monotonic()
+        if cfg.dense == "colmap":
+            import pycolmap
+
+            if not pycolmap.has_cuda:
+                notes.append("dense = 'colmap' needs a CUDA build of pycolmap; used SGBM on the CPU instead.")
+        if cfg.dense != "none":
+            ctx.progress.message(self.name, "dense stereo (SGBM)")
+            dense, dense_view, facts = dense_cloud(arrays, images, intr, cfg, ctx.token)
+            out["dense"] = facts
+            if len(dense) >= MIN_DENSE_POINTS:
+                points, view, source = dense, dense_view, "dense"
+                surface.write_scalar_ply(folder / "dense_points.ply", dense,
+                                        surface.oriented_normals(dense, dense_view))
+                out["dense_points"] = int(len(dense))
+            else:
+                notes.append(f"dense stereo gave {len(dense)} points (< {MIN_DENSE_POINTS}): meshing the sparse points.")
+        timings["dense_s"] = time.monotonic() - started
+        started = time.monotonic()
+        if cfg.mesh == "poisson" and len(points) >= 20:
+            ctx.progress.message(self.name, f"Poisson mesh of the {source} points")
+            normals = surface.oriented_normals(points, view)
+            mesh = surface.poisson(points, normals, work / "poisson", cfg.poisson_depth)
+            mesh = surface.trim(mesh, points) if mesh is not None else None
+            mesh = surface.simplify(mesh, cfg.mesh_max_faces, work / "poisson") if mesh is not None else None
+            if mesh is None:
+                notes.append("Poisson meshing produced no surface: points only.")
+            else:
+                out["mesh_files"] = surface.export_mesh(mesh, folder)
+                out.update(mesh_vertices=int(len(mesh.vertices)), mesh_faces=int(len(mesh.faces)), mesh_from=source)
+        elif cfg.mesh == "poisson":
+            notes.append(f"only {len(points)} points: no mesh.")
+        timings["mesh_s"] = time.monotonic() - started
+        return out
+
+    def report(self, ctx: StageContext, entry) -> list[tuple[str, str]]:
+        r = entry.result
+        if not r.get("enabled", True):
+            return [(self.title, "<p>Reconstruction is disabled in this project.</p>")]
+        fmt = lambda v, f="{:.3f}": "–" if v is None else f.format(v)  # noqa: E731
+        rows = [[rep.Raw(f"<b>{c['name']}</b>") if c["name"] == r["chosen"] else c["name"], c["status"],
+                 c["registered"], c["points"], fmt(c["reprojection_px"]), fmt(c["track_length"], "{:.2f}"),
+                 f"{c['seconds']:.1f}", c["note"]] for c in r["candidates"]]
+        body = rep.table(["mapper", "status", "registered", "points", "reproj. [px]", "track length", "time [s]",
+                          "note"], rows, (2, 3, 4, 5, 6))
+        body += rep.table(["product", "value"], [
+            ["chosen (by observable quality)", r["chosen"] or "none"],
+            ["frames received / total", f"{r['received']} / {r['frames']}"],
+            ["keypoints per frame (mean)", f"{r['keypoints_mean']:.0f}"],
+            ["verified pairs", r["verified_pairs"]], ["sparse points", r["points"]],
+            ["dense points", r["dense_points"]], ["mesh vertices / faces", f"{r['mesh_vertices']} / {r['mesh_faces']}"],
+        ])
+        body += rep.table(["step", "time [s]"], [[k[:-2], f"{v:.2f}"] for k, v in r["timings_s"].items()], (1,))
+        for line in r["diagnoses"] + r["notes"]:
+            body += f"<p class='warn'>{rep.escape(line)}</p>"
+        return [(self.title, body)]
+
+    def summary(self, entry) -> dict:
+        r = entry.result
+        keys = ("chosen", "frames", "received", "registered", "points", "dense_points", "mesh_vertices", "mesh_faces",
+                "keypoints_mean", "diagnoses")
+        return {k: r.get(k) for k in keys}
