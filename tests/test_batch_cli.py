@@ -37,8 +37,12 @@ def test_quick_example_end_to_end_and_rerun_from_cache(tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["stages"]["scene"]["closest_approach_m"] == 20000.0
     html = (out / "report.html").read_text()
-    assert "Scene geometry" in html and "data:image/png;base64," in html and "Not yet available" in html
+    assert "Scene geometry" in html and "data:image/png;base64," in html and "Not yet available" not in html
+    assert "Evaluation against the truth" in html and "completeness observed" in html
     assert (out / "stages" / "scene" / "frames.npz").exists()
+    assert (out / "stages" / "reconstruct" / "sparse" / "cameras.bin").exists()
+    assert (out / "stages" / "evaluate" / "recon_error.ply").exists()
+    assert summary["stages"]["reconstruct"]["registered"] > 0
     again = _sispo("--batch", str(EXAMPLES / "quick.sispo"), "--out", str(out), "--cache", str(cache), "-q")
     assert again.returncode == 0
     assert all(s["cache_hit"] for s in json.loads((out / "manifest.json").read_text())["stages"])
@@ -59,12 +63,10 @@ def test_help_documents_everything():
         assert flag in res.stdout, flag
 
 
-def test_unknown_or_unavailable_stage_exits_2(tmp_path, capsys):
+def test_unknown_stage_exits_2(tmp_path, capsys):
     base = ["--batch", str(EXAMPLES / "quick.sispo"), "--out", str(tmp_path / "o"), "--cache", str(tmp_path / "c"), "-q"]
     assert cli.main(base + ["--stages", "rendr"]) == 2
     assert "not a stage" in capsys.readouterr().err
-    assert cli.main(base + ["--stages", "reconstruct"]) == 2
-    assert "not implemented in this version" in capsys.readouterr().err
     assert cli.main(base + ["--jobs", "0"]) == 2
 
 

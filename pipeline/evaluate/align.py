@@ -23,7 +23,8 @@ def project_so3(M: np.ndarray) -> np.ndarray:
 def rotation_angle(R: np.ndarray) -> np.ndarray:
     """Rotation angle [rad] of (..., 3, 3) rotation matrices."""
     tr = np.trace(R, axis1=-2, axis2=-1)
-    return np.arccos(np.clip((tr - 1.0) / 2.0, -1.0, 1.0))
+    skew = np.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], axis=-1)
+    return np.arctan2(0.5 * np.linalg.norm(skew, axis=-1), (tr - 1.0) / 2.0)  # accurate near 0 (arccos is not)
 
 
 def from_cameras(R_model: np.ndarray, centres_model: np.ndarray, R_body: np.ndarray,
@@ -61,15 +62,16 @@ def apply(s: float, A: np.ndarray, T: np.ndarray, points: np.ndarray) -> np.ndar
     return s * points @ A.T + T
 
 
-def icp(points: np.ndarray, truth, s: float, A: np.ndarray, T: np.ndarray, iterations: int = 30,
-        trim: float = 0.8, max_points: int = 5_000, seed: int = 0,
-        tol: float = 1e-5) -> tuple[float, np.ndarray, np.ndarray, dict]:
+def icp(points: np.ndarray, truth, s: float, A: np.ndarray, T: np.ndarray, iterations: int = 60,
+        trim: float = 0.9, max_points: int = 5_000, seed: int = 0, tol: float = 1e-3,
+        exact_below: float = np.inf) -> tuple[float, np.ndarray, np.ndarray, dict]:
     """Refine the rotation and translation of (s, A, T) by trimmed rigid ICP against the truth surface.
 
     Each step pairs the points (model frame) with their exact closest points on ``truth`` (a
     MeshDistance) and fits a rigid motion to the ``trim`` share with the smallest distances. The scale
     stays the camera-based one: with a free scale, one-sided ICP of a partial model shrinks it onto a
-    patch of the surface.
+    patch of the surface. Correspondences of points farther than ``exact_below`` from the surface may be
+    approximate (any nearby surface point pulls a far-off model in as well, and much faster).
     """
     rng = np.random.default_rng(seed)
     pts = points if len(points) <= max_points else points[rng.choice(len(points), max_points, replace=False)]
@@ -77,14 +79,14 @@ def icp(points: np.ndarray, truth, s: float, A: np.ndarray, T: np.ndarray, itera
     it = 0
     for it in range(iterations):
         cur = apply(s, A, T, pts)
-        d, q, _ = truth.query(cur)
+        d, q, _ = truth.query(cur, exact_below=exact_below)
         keep = d <= np.quantile(d, trim)
         history.append(float(np.sqrt(np.mean(d[keep] ** 2))))
         if keep.sum() < 6:
             break
         _, dR, dt = rigid(cur[keep], q[keep])
         A, T = dR @ A, dR @ T + dt
-        if len(history) > 1 and abs(history[-2] - history[-1]) <= tol * max(history[0], 1e-12):
+        if len(history) > 1 and abs(history[-2] - history[-1]) <= tol * history[-1]:
             break
     return s, A, T, {"iterations": it + 1, "rms_first_m": history[0] if history else None,
                      "rms_last_m": history[-1] if history else None}

@@ -13,8 +13,8 @@ from __future__ import annotations
 import numpy as np
 
 
-def _zbuffer_front(u: np.ndarray, v: np.ndarray, depth: np.ndarray, cell: float, tol: float) -> np.ndarray:
-    """Mask of points within ``tol`` of the nearest depth in their (u, v) cell of size ``cell``."""
+def _zbuffer_front(u: np.ndarray, v: np.ndarray, depth: np.ndarray, cell: float, tol) -> np.ndarray:
+    """Mask of points within ``tol`` (scalar or per point) of the nearest depth in their (u, v) cell."""
     iu = np.floor((u - u.min()) / cell).astype(np.int64)
     iv = np.floor((v - v.min()) / cell).astype(np.int64)
     key = iu * (iv.max() + 1) + iv
@@ -35,8 +35,15 @@ def lit_mask(points: np.ndarray, normals: np.ndarray, sun_dir: np.ndarray, raste
     a /= np.linalg.norm(a)
     b = np.cross(s, a)
     cell = extent / raster
-    front = _zbuffer_front(points @ a, points @ b, -(points @ s), cell, 2.0 * cell)
-    return front & (normals @ s > 0.0)
+    cos = normals @ s
+    front = _zbuffer_front(points @ a, points @ b, -(points @ s), cell, _slope_tolerance(cell, cos))
+    return front & (cos > 0.0)
+
+
+def _slope_tolerance(cell_m: float, cos: np.ndarray) -> np.ndarray:
+    """Depth tolerance: two cells, grown where the surface is seen at a grazing angle (depth varies
+    by about cell / cos(incidence) across one cell there)."""
+    return 2.0 * cell_m / np.maximum(np.abs(cos), 0.05)
 
 
 def seen_mask(points: np.ndarray, normals: np.ndarray, R_cam_from_body: np.ndarray, centre: np.ndarray,
@@ -49,7 +56,9 @@ def seen_mask(points: np.ndarray, normals: np.ndarray, R_cam_from_body: np.ndarr
         u = np.where(ahead, intr.f_px * cam[:, 0] / z + intr.cx, -1.0)
         v = np.where(ahead, intr.f_px * cam[:, 1] / z + intr.cy, -1.0)
     inside = ahead & (u >= 0) & (u < intr.width) & (v >= 0) & (v < intr.height)
-    facing = np.einsum("ij,ij->i", normals, centre - points) > 0.0
+    to_cam = centre - points
+    cos = np.einsum("ij,ij->i", normals, to_cam) / np.linalg.norm(to_cam, axis=1)
+    facing = cos > 0.0
     out = inside & facing
     if not out.any():
         return out
@@ -57,7 +66,7 @@ def seen_mask(points: np.ndarray, normals: np.ndarray, R_cam_from_body: np.ndarr
     cell_m = extent / raster
     # angular cell: the body's size over the raster at its distance (independent of the image pixels)
     ang = cell_m / distance
-    front = _zbuffer_front(cam[out, 0] / z[out], cam[out, 1] / z[out], z[out], ang, 2.0 * cell_m)
+    front = _zbuffer_front(cam[out, 0] / z[out], cam[out, 1] / z[out], z[out], ang, _slope_tolerance(cell_m, cos[out]))
     out[np.nonzero(out)[0][~front]] = False
     return out
 

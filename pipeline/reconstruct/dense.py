@@ -91,7 +91,7 @@ def pair_points(left: np.ndarray, right: np.ndarray, intr: Intrinsics, Ri, ti, R
     margin = max(8.0, 0.25 * span)
     min_disp = int(math.floor(lo - margin))
     num_disp = int(16 * math.ceil((hi - lo + 2 * margin) / 16.0))
-    if num_disp > 512:
+    if num_disp > min(512, intr.width // 2):
         return np.zeros((0, 3)), {"skipped": f"disparity range {num_disp} px too wide"}
     f, cy = rect["f"], rect["cy"]
     left_r = _remap(left, intr, rect["R1"], f, rect["cx1"], cy)
@@ -100,7 +100,10 @@ def pair_points(left: np.ndarray, right: np.ndarray, intr: Intrinsics, Ri, ti, R
     sgbm = cv2.StereoSGBM_create(minDisparity=min_disp, numDisparities=num_disp, blockSize=block,
                                  P1=8 * block * block, P2=32 * block * block, disp12MaxDiff=1, uniquenessRatio=10,
                                  speckleWindowSize=60, speckleRange=2, mode=cv2.STEREO_SGBM_MODE_SGBM_3WAY)
-    disp = sgbm.compute(left_r, right_r).astype(np.float32) / 16.0
+    try:
+        disp = sgbm.compute(left_r, right_r).astype(np.float32) / 16.0
+    except cv2.error as exc:
+        return np.zeros((0, 3)), {"skipped": f"SGBM: {str(exc).strip().splitlines()[-1]}"}
     valid = (disp > min_disp) & (left_r > 8)
     ys, xs = np.nonzero(valid)
     if len(xs) > max_points:

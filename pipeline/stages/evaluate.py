@@ -133,7 +133,7 @@ class EvaluateStage(Stage):
         rs, _ = metrics.sample_surface(verts, faces, cfg.sample_points, cfg.seed + 1)
         icp = None
         if cfg.icp:  # refine on the surface itself (rigid: the scale stays the cameras')
-            s2, A2, T2, icp = align.icp(rs, truth, 1.0, np.eye(3), np.zeros(3), seed=cfg.seed)
+            s2, A2, T2, icp = align.icp(rs, truth, 1.0, np.eye(3), np.zeros(3), seed=cfg.seed, exact_below=0.05 * radius)
             verts, rs = align.apply(s2, A2, T2, verts), align.apply(s2, A2, T2, rs)
             icp.update(rotation_deg=float(np.degrees(align.rotation_angle(A2))), translation_m=float(np.linalg.norm(T2)))
         signed = truth.signed(rs)

@@ -1,0 +1,109 @@
+"""Reconstruct + evaluate end to end on a small real render (Cycles -> sensor -> PNG -> pycolmap -> scores)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from conftest import replace_line
+from pipeline.batch import run_batch
+from pipeline.reconstruct.diagnose import collinearity, diagnoses
+
+
+@pytest.fixture(scope="module")
+def flyby(tmp_path_factory):
+    """20 frames at 320x256 with the terminator in view (phase ~90 deg), reconstructed and scored once."""
+    import shutil
+
+    from conftest import EXAMPLES
+
+    folder = tmp_path_factory.mktemp("recon")
+    path = folder / "flyby.sispo"
+    shutil.copy(EXAMPLES / "quick.sispo", path)
+    replace_line(path, 'side = "with_sunnyside"', 'side = "with_terminator"')
+    replace_line(path, 'focal_length = "50 mm"', 'focal_length = "80 mm"')
+    replace_line(path, 'duration = "40 s"\nframes = 40', 'duration = "20 s"\nframes = 20')
+    replace_line(path, "rd = [", "rd_unused = [")
+    text = path.read_text()
+    start = text.index("rd_unused = [")
+    path.write_text(text[:start] + text[text.index("]\n", text.index("jpegls")) + 2:])
+    outcome = run_batch(path, cache_dir=folder / "cache", out_dir=folder / "out")
+    assert outcome.status == "ok", outcome.runs[0].error
+    return path, folder, outcome
+
+
+def _result(outcome, stage):
+    return {r.name: r for r in outcome.runs[0].records}[stage].entry.result
+
+
+def test_all_frames_register_with_known_poses_and_sfm_gives_a_model(flyby):
+    _, folder, outcome = flyby
+    rec = _result(outcome, "reconstruct")
+    cands = {c["name"]: c for c in rec["candidates"]}
+    assert cands["known_poses"]["registered"] == 20 and cands["known_poses"]["points"] > 100
+    assert rec["chosen"] == "incremental" or cands["incremental"]["status"] != "ok"
+    assert rec["registered"] >= 10 and rec["points"] > 50
+    assert 0 < cands["known_poses"]["reprojection_px"] < 2.0
+    assert rec["mesh_faces"] > 1000 and rec["dense_points"] > 500
+    stage = folder / "out" / "stages" / "reconstruct"
+    for name in ("sparse/cameras.bin", "sparse/images.bin", "sparse/points3D.bin", "sparse_points.ply", "mesh.ply",
+                 "mesh.obj", "mesh.glb", "dense_points.ply", "candidates/known_poses/model.npz"):
+        assert (stage / name).exists(), name
+    import pycolmap
+
+    model = pycolmap.Reconstruction(str(stage / "sparse"))  # opens as a COLMAP model
+    assert model.num_reg_images() == rec["registered"]
+
+
+def test_scores_are_finite_and_within_loose_bounds(flyby):
+    _, folder, outcome = flyby
+    ev = _result(outcome, "evaluate")
+    assert ev["radius_m"] == pytest.approx(390.0, rel=0.02)  # volume-equivalent diameter 780 m
+    for cand in ev["candidates"].values():
+        assert all(math.isfinite(v) for v in cand["metrics"].values())
+    known = ev["candidates"]["known_poses"]
+    # the simulated poses themselves: alignment is the identity and cameras have no error
+    assert known["alignment"]["scale"] == pytest.approx(1.0, abs=1e-9)
+    assert known["cameras"]["position_error_m_max"] < 1e-6
+    # sparse points from exact poses: the median error is a few pixels (GSD 3.45 m = 0.9 % R here)
+    assert known["metrics"]["accuracy_median_pct_R"] < 5.0
+    mesh = ev["metrics"]
+    assert 0.0 <= mesh["completeness_observed"] <= 1.0 and 0.0 <= mesh["fscore"] <= 1.0
+    assert mesh["accuracy_median_pct_R"] < 50.0 and ev["observed_fraction"] > 0.1
+    out = folder / "out" / "stages" / "evaluate"
+    header = (out / "recon_error.ply").read_bytes()[:400]
+    assert b"property float error_m" in header
+    assert b"property float covered" in (out / "truth_completeness.ply").read_bytes()[:400]
+    html = (folder / "out" / "report.html").read_text()
+    assert "Evaluation against the truth" in html and "completeness observed" in html
+    summary = json.loads((folder / "out" / "summary.json").read_text())
+    assert summary["stages"]["evaluate"]["metrics"]["fscore"] == mesh["fscore"]
+
+
+def test_an_evaluation_edit_reruns_only_the_evaluation(flyby):
+    path, folder, _ = flyby
+    replace_line(path, "sample_points = 20000", "sample_points = 20000\ntolerance = 0.02")
+    again = run_batch(path, cache_dir=folder / "cache", out_dir=folder / "out2")
+    hits = {r.name: r.cache_hit for r in again.runs[0].records}
+    assert all(hits[s] for s in ("scene", "render", "compose", "compress", "reconstruct")) and not hits["evaluate"]
+    assert _result(again, "evaluate")["tau_m"] == pytest.approx(0.02 * _result(again, "evaluate")["radius_m"])
+
+
+def test_diagnoses_name_the_hard_cases():
+    lines = diagnoses(frames_total=120, received=[f"f{k:04d}" for k in range(118)], black=["f0000"], registered=3,
+                      chosen="incremental", apparent_px=np.full(118, 6.0), short_side_px=256,
+                      features={"lossless_mean": 3000.0, "received_mean": 80.0}, keypoints={"f0001": 12},
+                      candidates=[{"name": "incremental", "status": "ok", "note": ""},
+                                  {"name": "global", "status": "failed", "note": "no model"}], collinear=False)
+    text = " ".join(lines)
+    assert "3 of 120 frames registered; apparent size below 6 px" in text
+    assert "2 of 120 frames were not received" in text and "all black" in text
+    assert "keypoints per frame fell from 3000 to 80" in text and "Mapper 'global' failed" in text
+    filled = diagnoses(frames_total=120, received=["f0000"] * 120, black=[], registered=120, chosen="incremental",
+                       apparent_px=np.r_[np.full(39, 300.0), np.full(81, 100.0)], short_side_px=256, features=None,
+                       keypoints={}, candidates=[], collinear=False)
+    assert filled == ["Body fills the frame in 39 of 120 frames: the limb is cut off, expect a flattened model."]
+    assert collinearity(np.c_[np.linspace(0, 1, 10), np.zeros(10), np.zeros(10)]) < 1e-12
