@@ -6,8 +6,14 @@ as package data ``pipeline/_resources/`` (found by :func:`pipeline.resources.res
 
 from setuptools import find_packages, setup
 
+RESOURCE_DATA = {
+    "pipeline._resources": [],
+    "pipeline._resources.examples": ["*.sispo"],
+    "pipeline._resources.shapes": ["*.obj", "*.md"],
+}
+
 setup(
-    packages=find_packages(include=["pipeline*", "app*", "viewer*"]) + ["pipeline._resources"],
-    package_dir={"pipeline._resources": "resources"},
-    package_data={"pipeline._resources": ["examples/*.sispo", "shapes/*.obj", "shapes/*.md"]},
+    packages=find_packages(include=["pipeline*", "app*", "viewer*"]) + list(RESOURCE_DATA),
+    package_dir={"pipeline._resources": "resources"},  # its sub-folders follow
+    package_data=RESOURCE_DATA,
 )
