@@ -1,4 +1,4 @@
-"""The GUI entry: the window opens on the example project and shows its values (screenshot saved)."""
+"""The window on an example: forms, 3D view, live preview, timeline, edits with stale markers, validation."""
 
 from __future__ import annotations
 
@@ -6,39 +6,109 @@ import numpy as np
 import pytest
 
 pytest.importorskip("PySide6")
+pytest.importorskip("pyvistaqt")
 
-from app.main_window import MainWindow  # noqa: E402
+from conftest import EXAMPLES  # noqa: E402
+from gui_helpers import close_window, gui_state, open_window, save_shot  # noqa: E402,F401
 
-from conftest import EXAMPLES, artifacts_dir  # noqa: E402
+from pipeline.project import ProjectError, load_project  # noqa: E402
 
 
 @pytest.fixture
-def window(qtbot):
-    win = MainWindow(str(EXAMPLES / "didymos_flyby.sispo"))
-    qtbot.addWidget(win)
-    win.show()
-    qtbot.waitExposed(win)
+def window(qtbot, quick_copy, monkeypatch, tmp_path):
+    win = open_window(qtbot, quick_copy, cache_dir=tmp_path / "cache")
     yield win
-    win.close()
+    close_window(win, monkeypatch)
 
 
-def test_window_shows_project(window, qtbot):
-    assert "Didymos" in window.windowTitle()
-    assert "50 km" in window.banner.text() and "2464×2054" in window.banner.text()
-    fields = [window.table.item(i, 0).text() for i in range(window.table.rowCount())]
-    assert "encounter.distance" in fields and "orbit.a" in fields
-    shot = window.grab()
-    assert shot.width() > 100
-    shot.save(str(artifacts_dir() / "main_window.png"))
+def test_window_shows_example_in_forms_3d_and_preview(window):
+    assert "Quick end-to-end check" in window.windowTitle()
+    assert "20 km" in window.banner.text() and "320×256" in window.banner.text()
+    distance = window.forms.editors["encounter.distance"]
+    assert distance.input.text() == "20" and distance.unit.currentText() == "km"
+    assert window.forms.editors["compression.codec"].input.currentText() == "png"
+    assert window.forms.editors["body.reflectance"].input.currentText() == "lommel_seeliger"  # default shown
+    assert "stale: scene, render, compose, compress" in window.stale_label.text()
+    assert all(f"{name} ✗" in window.stale_label.text() for name in window.graph.stages)
+    assert "distance 20.0" in window.preview.facts.text() and "GSD" in window.preview.facts.text()
+    assert window.timeline.slider.maximum() == 39
+    pixels = window.scene_view.screenshot()
+    assert pixels.std() > 5  # the 3D view drew something on its background
+    save_shot(window, "main_window", readme=True)
 
 
-def test_invalid_project_is_reported_not_raised(qtbot, tmp_path):
+def test_scrubbing_updates_preview_and_3d_view(window, qtbot):
+    first = window.preview.last_image.copy()
+    before = window.scene_view.screenshot()
+    window.timeline.slider.setValue(0)
+    qtbot.waitUntil(lambda: window.preview.shown_frame == 0 and window.scene_view.shown_frame == 0, timeout=30000)
+    assert not np.array_equal(first, window.preview.last_image)
+    assert not np.array_equal(before, window.scene_view.screenshot())  # body turned, frustum moved
+    assert "frame 0" in window.preview.facts.text()
+    for k in range(1, 30):  # fast scrubbing: latest request wins, the window keeps up
+        window.timeline.slider.setValue(k)
+    qtbot.waitUntil(lambda: window.preview.shown_frame == 29, timeout=30000)
+    window.timeline.step(1)
+    qtbot.waitUntil(lambda: window.preview.shown_frame == 30, timeout=30000)
+    window.timeline.play.setChecked(True)
+    qtbot.waitUntil(lambda: window.timeline.frame >= 33, timeout=10000)
+    window.timeline.play.setChecked(False)
+    window.scene_view.view_body()
+    save_shot(window.scene_view, "view_3d_body", readme=True)
+
+
+def _commit(editor, text):
+    editor.input.setText(text)
+    editor.input.editingFinished.emit()
+
+
+def test_edit_marks_stale_stages_and_updates_preview(window, qtbot):
+    window.states = None  # baseline: keys before any edit
+    window.refresh_states()
+    image = window.preview.last_image.copy()
+    _commit(window.forms.editors["compression.level"], "9")
+    stages = list(window.graph.stages)
+    downstream = stages[stages.index("compress"):]  # compress and what depends on it (reconstruct, evaluate)
+    assert window.changed == downstream  # only the stages whose keys changed
+    assert window.isWindowModified() and window.document.dirty
+    _commit(window.forms.editors["encounter.distance"], "12")
+    assert window.changed == stages
+    assert window.document.project.model.encounter.distance == 12e3
+    qtbot.waitUntil(lambda: window.preview.last_image is not None and "distance 12.0" in window.preview.facts.text()
+                    and not np.array_equal(image, window.preview.last_image), timeout=60000)
+    unit = window.forms.editors["encounter.distance"].unit
+    unit.setCurrentText("m")  # choosing another unit converts the number, same quantity
+    assert window.document.value("encounter.distance") == "12000 m"
+    assert window.document.project.model.encounter.distance == 12e3
+    window.undo()
+    window.undo()
+    assert window.document.value("encounter.distance") == "20 km"
+    assert window.forms.editors["encounter.distance"].input.text() == "20"
+    window.redo()
+    assert window.document.value("encounter.distance") == "12 km"
+    save_shot(window, "edited")
+
+
+def test_invalid_value_shows_the_batch_message_inline(window, quick_copy):
+    editor = window.forms.editors["encounter.distance"]
+    _commit(editor, "-5")
+    with pytest.raises(ProjectError) as batch:
+        load_project(quick_copy).with_changes({"encounter.distance": "-5 km"})
+    assert not editor.error.isHidden() and editor.error.text() == str(batch.value)
+    assert window.document.project.model.encounter.distance == 20e3 and not window.document.dirty
+    samples = window.forms.editors["render.samples"]
+    _commit(samples, "many")
+    assert "render.samples" in samples.error.text() and "auto" in samples.error.text()
+    _commit(editor, "25")
+    assert editor.error.isHidden() and window.document.project.model.encounter.distance == 25e3
+
+
+def test_invalid_project_is_reported_not_raised(qtbot, tmp_path, monkeypatch):
     bad = tmp_path / "bad.sispo"
     bad.write_text((EXAMPLES / "quick.sispo").read_text().replace('distance = "20 km"', 'distance = "20"'))
-    win = MainWindow(str(bad))
-    qtbot.addWidget(win)
-    assert win.project is None and "encounter.distance" in win.banner.text()
-    win.close()
+    win = open_window(qtbot, bad, wait_preview=False)
+    assert win.document is None and "encounter.distance" in win.banner.text()
+    close_window(win, monkeypatch)
 
 
 def test_sispo_command_opens_the_window(tmp_path):
@@ -50,32 +120,15 @@ def test_sispo_command_opens_the_window(tmp_path):
 
     from conftest import ROOT
 
-    env = dict(os.environ)
-    env.setdefault("QT_QPA_PLATFORM", "offscreen")
-    proc = subprocess.Popen([sys.executable, "-m", "app.cli", str(EXAMPLES / "didymos_flyby.sispo")], cwd=ROOT,
+    env = dict(os.environ, SISPO_SETTINGS_DIR=str(tmp_path / "s"), SISPO_RECOVERY_DIR=str(tmp_path / "r"))
+    proc = subprocess.Popen([sys.executable, "-m", "app.cli", str(EXAMPLES / "quick.sispo")], cwd=ROOT,
                             env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(4.0)
+    time.sleep(6.0)
     alive = proc.poll() is None
     proc.terminate()
     _, err = proc.communicate(timeout=10)
     assert alive, err
     assert "Traceback" not in err
-
-
-def test_live_preview_follows_the_slider(qtbot):
-    """Open the quick example, wait for the preview, scrub, and the image changes (screenshot saved)."""
-    win = MainWindow(str(EXAMPLES / "quick.sispo"))
-    qtbot.addWidget(win)
-    win.show()
-    qtbot.waitUntil(lambda: win.preview.last_image is not None, timeout=60000)
-    first = win.preview.last_image.copy()
-    shot = win.grab()
-    shot.save(str(artifacts_dir() / "main_window_preview.png"))
-    win.preview.slider.setValue(0)
-    qtbot.waitUntil(lambda: win.preview.shown_frame == 0, timeout=30000)
-    assert not np.array_equal(first, win.preview.last_image)
-    assert "distance" in win.preview.facts.text()
-    win.close()
 
 
 def test_quicklook_service_beside_qt_and_vtk(qtbot):

@@ -1,8 +1,9 @@
 """Live quick-look preview of the spacecraft camera (Qt widget over :class:`QuickLookService`).
 
 The OpenGL context lives in the service's own thread (EGL would otherwise stay current on the GUI
-thread and block Qt's and VTK's GLX contexts). Moving the slider submits a render; only the latest
-request is served, and finished images come back to the GUI thread through a queued signal.
+thread and block Qt's and VTK's GLX contexts). Each :meth:`QuickLookWidget.show_frame` submits a
+render; only the latest request is served, and finished images come back to the GUI thread through
+a queued signal, so scrubbing never freezes the window.
 """
 
 from __future__ import annotations
@@ -12,33 +13,42 @@ import math
 import numpy as np
 from PySide6.QtCore import Qt, Signal
 from PySide6.QtGui import QImage, QPixmap
-from PySide6.QtWidgets import QLabel, QSlider, QVBoxLayout, QWidget
+from PySide6.QtWidgets import QLabel, QSizePolicy, QVBoxLayout, QWidget
+
+
+def frame_facts(arrays: dict, k: int) -> str:
+    """One line of facts of frame ``k``: time from CA, distance, phase, apparent size, GSD."""
+    a = arrays
+    return (f"frame {k}: t = {a['t_s'][k]:+.2f} s from CA, distance {a['distance_m'][k] / 1e3:.3f} km, "
+            f"phase {math.degrees(a['phase_rad'][k]):.1f} deg, apparent size {a['apparent_diameter_px'][k]:.1f} px, "
+            f"GSD {a['gsd_m'][k]:.2f} m/px")
 
 
 class QuickLookWidget(QWidget):
-    """Preview image, frame slider and frame facts (time, distance, phase, apparent size, GSD)."""
+    """Preview image and frame facts (time, distance, phase angle, apparent size, GSD)."""
 
     rendered = Signal(int, object)  # frame index, (radiance, alpha)
+    frame_shown = Signal(int)
 
     def __init__(self, parent=None, max_triangles: int = 200_000):
         super().__init__(parent)
         self.max_triangles = max_triangles
         self.image = QLabel("no scene yet")
         self.image.setAlignment(Qt.AlignCenter)
-        self.image.setMinimumSize(320, 256)
+        self.image.setMinimumSize(240, 192)
+        self.image.setSizePolicy(QSizePolicy.Ignored, QSizePolicy.Ignored)
+        self.image.setStyleSheet("background: black; color: #aaa;")
         self.facts = QLabel("")
         self.facts.setWordWrap(True)
-        self.slider = QSlider(Qt.Horizontal)
-        self.slider.setEnabled(False)
         layout = QVBoxLayout(self)
+        layout.setContentsMargins(0, 0, 0, 0)
         layout.addWidget(self.image, 1)
-        layout.addWidget(self.slider)
         layout.addWidget(self.facts)
         self._service = None
         self._scene = None
         self.last_image: np.ndarray | None = None
         self.shown_frame = -1
-        self.slider.valueChanged.connect(self.show_frame)
+        self.requested_frame = -1
         self.rendered.connect(self._on_rendered, Qt.QueuedConnection)
 
     def set_scene(self, arrays: dict, vertices: np.ndarray, faces: np.ndarray, model) -> None:
@@ -48,13 +58,6 @@ class QuickLookWidget(QWidget):
         self.close_service()
         self._scene = (arrays, model)
         self._service = QuickLookService(vertices, faces, max_triangles=self.max_triangles)
-        self.slider.setRange(0, int(arrays["t_s"].size) - 1)
-        self.slider.setEnabled(True)
-        middle = int(np.argmin(arrays["distance_m"]))
-        if self.slider.value() == middle:
-            self.show_frame(middle)
-        else:
-            self.slider.setValue(middle)
 
     def show_frame(self, k: int) -> None:
         """Request the preview of frame ``k`` (latest request wins)."""
@@ -66,27 +69,30 @@ class QuickLookWidget(QWidget):
         arrays, model = self._scene
         inst, body = model.instrument, model.body
         frame = QuickLookFrame(arrays["cam_pos_body_m"][k], arrays["R_cam_from_body"][k].T, arrays["sun_dir_body"][k])
+        self.requested_frame = k
         future = self._service.submit(frame, inst.width, inst.height, inst.focal_length / inst.pixel_pitch,
                                       inst.width / 2, inst.height / 2, body.reflectance, model_albedo(body),
                                       body.roughness, supersample=1)
-        future.add_done_callback(lambda f, k=k: None if f.cancelled() or f.exception() else self.rendered.emit(k, f.result()))
-        self.facts.setText(self._facts(k))
+        future.add_done_callback(lambda f, k=k: None if f.cancelled() or f.exception() else self._deliver(k, f.result()))
+        self.facts.setText(frame_facts(arrays, k))
 
-    def _facts(self, k: int) -> str:
-        a, _ = self._scene
-        return (f"frame {k}: t = {a['t_s'][k]:+.2f} s from CA, distance {a['distance_m'][k] / 1e3:.3f} km, "
-                f"phase {math.degrees(a['phase_rad'][k]):.1f} deg, apparent size {a['apparent_diameter_px'][k]:.1f} px, "
-                f"GSD {a['gsd_m'][k]:.2f} m/px")
+    def _deliver(self, k: int, result) -> None:
+        try:
+            self.rendered.emit(k, result)
+        except RuntimeError:  # the widget was deleted while the frame rendered
+            pass
 
     def _on_rendered(self, k: int, result) -> None:
-        radiance, alpha = result
+        radiance, _alpha = result
         peak = float(radiance.max()) or 1.0
         grey = (255 * np.clip(radiance / peak, 0, 1) ** (1 / 2.2)).astype(np.uint8)
         self.last_image = grey
         self.shown_frame = k
         h, w = grey.shape
         qimage = QImage(grey.data, w, h, w, QImage.Format_Grayscale8).copy()
-        self.image.setPixmap(QPixmap.fromImage(qimage).scaled(self.image.size(), Qt.KeepAspectRatio))
+        self.image.setPixmap(QPixmap.fromImage(qimage).scaled(self.image.size(), Qt.KeepAspectRatio,
+                                                               Qt.SmoothTransformation))
+        self.frame_shown.emit(k)
 
     def close_service(self) -> None:
         """Stop the render thread."""

@@ -1,0 +1,193 @@
+"""Parameter forms generated from the project schema, with units and inline validation.
+
+One page per schema section; each field gets an editor chosen from its type
+(:mod:`app.schema_fields`): a check box, a choice list, a number with a unit list
+(choosing another unit converts the number), or a TOML value line. Every edit is
+sent as ``edited(path, value)``; the window applies it through the document and
+calls :meth:`ProjectForms.show_error` with the batch mode's one-line message when
+it does not validate.
+"""
+
+from __future__ import annotations
+
+from PySide6.QtCore import Qt, Signal
+from PySide6.QtWidgets import (QCheckBox, QComboBox, QFormLayout, QGroupBox, QHBoxLayout, QLabel, QLineEdit,
+                               QScrollArea, QTabWidget, QVBoxLayout, QWidget)
+
+from pipeline.project.schema import SECTIONS, ProjectModel
+
+from .document import DELETE
+from .schema_fields import FieldSpec, convert_quantity, describe_section, format_value, parse_value, split_quantity
+
+ERROR_STYLE = "color: #c62828;"
+
+
+class FieldEditor(QWidget):
+    """Editor of one field; emits ``edited(path, value)`` when the user commits a change."""
+
+    edited = Signal(str, object)
+
+    def __init__(self, spec: FieldSpec, parent=None):
+        super().__init__(parent)
+        self.spec = spec
+        self._loading = False
+        row = QHBoxLayout()
+        row.setContentsMargins(0, 0, 0, 0)
+        self.error = QLabel("")
+        self.error.setStyleSheet(ERROR_STYLE)
+        self.error.setWordWrap(True)
+        self.error.hide()
+        box = QVBoxLayout(self)
+        box.setContentsMargins(0, 0, 0, 0)
+        box.setSpacing(1)
+        box.addLayout(row)
+        box.addWidget(self.error)
+        tip = spec.description + (f" (default: {format_value(spec.default)})" if spec.default is not None else "")
+        self.setToolTip(tip)
+        self.unit = None
+        if spec.kind == "bool":
+            self.input = QCheckBox()
+            self.input.toggled.connect(lambda on: self._emit(bool(on)))
+        elif spec.kind == "choice":
+            self.input = QComboBox()
+            self.input.addItems([str(c) for c in spec.choices])
+            self.input.activated.connect(lambda i: self._emit(spec.choices[i]))
+        else:
+            self.input = QLineEdit()
+            self.input.editingFinished.connect(self._commit_text)
+            if spec.kind == "quantity":
+                self.unit = QComboBox()
+                self.unit.addItems(spec.units)
+                self.unit.currentTextChanged.connect(self._unit_changed)
+        row.addWidget(self.input, 1)
+        if self.unit is not None:
+            row.addWidget(self.unit)
+        self._unit_shown = ""
+
+    def _emit(self, value) -> None:
+        if not self._loading:
+            self.edited.emit(self.spec.path, value)
+
+    def _commit_text(self) -> None:
+        text = self.input.text().strip()
+        if self._loading or text == self._shown_text:
+            return
+        if not text:
+            self._emit(DELETE)
+        elif self.spec.kind == "quantity":
+            self._emit(f"{text} {self.unit.currentText()}")
+        else:
+            self._emit(parse_value(text))
+
+    def _unit_changed(self, unit: str) -> None:
+        if self._loading or not self.input.text().strip() or not self._unit_shown:
+            self._unit_shown = unit
+            return
+        try:
+            number = convert_quantity(self.input.text().strip(), self._unit_shown, unit, self.spec.dimension)
+        except (ValueError, KeyError):
+            return
+        self._unit_shown = unit
+        self._emit(f"{number} {unit}")
+
+    def set_value(self, value) -> None:
+        """Show a value as written in the file (``None``: left out, the default is shown greyed)."""
+        self._loading = True
+        try:
+            shown = self.spec.default if value is None else value
+            if self.spec.kind == "bool":
+                self.input.setChecked(bool(shown))
+            elif self.spec.kind == "choice":
+                self.input.setCurrentIndex(max(0, [str(c) for c in self.spec.choices].index(str(shown)))
+                                           if str(shown) in [str(c) for c in self.spec.choices] else 0)
+            elif self.spec.kind == "quantity":
+                number, unit = split_quantity(shown)
+                if unit and self.unit.findText(unit) < 0:
+                    self.unit.addItem(unit)
+                if unit:
+                    self.unit.setCurrentText(unit)
+                self._unit_shown = self.unit.currentText()
+                self._set_text(number if value is not None else "", number)
+            else:
+                self._set_text(format_value(value) if value is not None else "", format_value(shown))
+        finally:
+            self._loading = False
+
+    def _set_text(self, text: str, placeholder: str) -> None:
+        self.input.setText(text)
+        self.input.setPlaceholderText(placeholder)
+        self._shown_text = text
+
+    def set_error(self, message: str) -> None:
+        """Show (or clear, with '') the validation message under the field."""
+        self.error.setText(message)
+        self.error.setVisible(bool(message))
+        self.input.setStyleSheet("border: 1px solid #c62828;" if message else "")
+
+
+class ProjectForms(QTabWidget):
+    """All sections' forms; ``edited(path, value)`` for every committed edit."""
+
+    edited = Signal(str, object)
+
+    def __init__(self, parent=None):
+        super().__init__(parent)
+        self.setTabPosition(QTabWidget.West)
+        self.setUsesScrollButtons(True)
+        self.editors: dict[str, FieldEditor] = {}
+        for section in SECTIONS:
+            model = ProjectModel.model_fields[section].annotation
+            page = QWidget()
+            form = QFormLayout(page)
+            form.setFieldGrowthPolicy(QFormLayout.AllNonFixedFieldsGrow)
+            doc = QLabel(model.__doc__.strip().splitlines()[0] if model.__doc__ else "")
+            doc.setWordWrap(True)
+            doc.setStyleSheet("color: #555;")
+            form.addRow(doc)
+            self._add_fields(form, describe_section(model, section))
+            scroll = QScrollArea()
+            scroll.setWidgetResizable(True)
+            scroll.setWidget(page)
+            self.addTab(scroll, section)
+
+    def _add_fields(self, form: QFormLayout, specs: list[FieldSpec]) -> None:
+        for spec in specs:
+            if spec.kind == "section":
+                group = QGroupBox(spec.path)
+                inner = QFormLayout(group)
+                self._add_fields(inner, list(spec.children))
+                form.addRow(group)
+                continue
+            editor = FieldEditor(spec)
+            editor.edited.connect(self.edited)
+            self.editors[spec.path] = editor
+            label = QLabel(spec.name + (" *" if spec.required else ""))
+            label.setToolTip(spec.description)
+            form.addRow(label, editor)
+
+    def load(self, document) -> None:
+        """Show every field of a document's project and clear the messages."""
+        for path, editor in self.editors.items():
+            editor.set_value(document.value(path))
+            editor.set_error("")
+
+    def show_error(self, path: str, message: str, field: str = "") -> None:
+        """Show a validation message on the edited field (and on the field it names, when another)."""
+        for target in dict.fromkeys(p for p in (path, field) if p in self.editors):
+            self.editors[target].set_error(message)
+
+    def clear_errors(self) -> None:
+        """Remove every validation message."""
+        for editor in self.editors.values():
+            editor.set_error("")
+
+    def focus_field(self, path: str) -> None:
+        """Bring a field's section to the front and focus its editor."""
+        editor = self.editors.get(path)
+        if editor is None:
+            return
+        for i in range(self.count()):
+            if self.widget(i).widget().isAncestorOf(editor):
+                self.setCurrentIndex(i)
+                break
+        editor.input.setFocus()

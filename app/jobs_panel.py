@@ -1,0 +1,244 @@
+"""Background runs of the stage graph and the jobs panel (progress, ETA, cancel, retry, log).
+
+:class:`RunController` runs :func:`pipeline.graph.run_graph` for one or more projects (a
+study's runs) in a worker thread. The pipeline's :class:`~pipeline.jobs.Progress` events and
+``sispo.*`` log records are forwarded to the GUI thread by queued signals; cancel sets the
+run's :class:`~pipeline.jobs.CancelToken`, which the stages check between items and the render
+workers every 50 ms (their process groups are killed). Finished items are cached one by one,
+so *Retry failed* re-runs the graph and computes only what failed or was not reached.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import threading
+import time
+from pathlib import Path
+
+from PySide6.QtCore import QObject, Qt, Signal
+from PySide6.QtWidgets import (QHBoxLayout, QLabel, QPlainTextEdit, QProgressBar, QPushButton, QSpinBox, QSplitter,
+                               QTableWidget, QTableWidgetItem, QVBoxLayout, QWidget)
+
+from pipeline.jobs import CancelToken, Cancelled, Progress
+
+
+class _LogForwarder(logging.Handler):
+    def __init__(self, emit_line):
+        super().__init__(logging.INFO)
+        self._emit_line = emit_line
+        self.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s", "%H:%M:%S"))
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            self._emit_line(self.format(record))
+        except RuntimeError:  # the panel is gone
+            pass
+
+
+class RunController(QObject):
+    """Runs projects through the graph off the GUI thread; signals arrive in the GUI thread."""
+
+    task_event = Signal(str, str, object)  # run label, event, task snapshot (dict)
+    log_line = Signal(str)
+    run_finished = Signal(str, str, object)  # status ('ok', 'failed', 'cancelled'), error, {label: records}
+
+    def __init__(self, parent=None):
+        super().__init__(parent)
+        self._thread: threading.Thread | None = None
+        self.token: CancelToken | None = None
+        self.cancel_requested_at = 0.0
+
+    @property
+    def running(self) -> bool:
+        """True while a run is in progress."""
+        return self._thread is not None and self._thread.is_alive()
+
+    def start(self, runs: list[tuple[str, object]], cache, graph, jobs: int = 1, stages=None) -> bool:
+        """Start running ``runs`` (label, project) pairs; False when a run is already going."""
+        from pipeline.graph import StageFailed, run_graph
+
+        def body(token, results) -> tuple[str, str]:
+            status, error = "ok", ""
+            for label, project in runs:
+                records = results.setdefault(label, [])
+                self._send(self.log_line, f"run {label}: started")
+                try:
+                    run_graph(project, graph, cache, stages=stages, jobs=jobs, progress=self._progress(label),
+                              token=token, records=records)
+                    self._send(self.log_line, f"run {label}: ok")
+                except StageFailed as exc:
+                    status, error = "failed", str(exc)
+                    self._send(self.log_line, f"run {label}: {exc}")
+                    if exc.detail:
+                        self._send(self.log_line, exc.detail.rstrip())
+                token.check()
+            return status, error
+
+        return self._launch(body)
+
+    def start_export(self, path, out_dir, cache, jobs: int = 1) -> bool:
+        """Write a results folder with ``report.html`` for a saved project (:func:`pipeline.batch.run_batch`)."""
+        from pipeline.batch import run_batch
+
+        def body(token, results) -> tuple[str, str]:
+            outcome = run_batch(path, out_dir=out_dir, cache_dir=cache.root, jobs=jobs,
+                                progress=self._progress("export"), token=token)
+            for run in outcome.runs:
+                results[run.run.run_id] = run.records
+            self._send(self.log_line, f"report: {Path(outcome.folder) / 'report.html'} ({outcome.status})")
+            return outcome.status, "; ".join(r.error for r in outcome.runs if r.error)
+
+        return self._launch(body)
+
+    def cancel(self) -> None:
+        """Request cancellation (stages stop between items; workers are killed)."""
+        if self.token is not None and self.running:
+            self.cancel_requested_at = time.monotonic()
+            self.token.cancel("cancelled from the GUI")
+
+    def wait(self, timeout: float | None = None) -> bool:
+        """Join the worker thread; True when it ended."""
+        if self._thread is not None:
+            self._thread.join(timeout)
+        return not self.running
+
+    def _send(self, signal, *args) -> None:
+        try:
+            signal.emit(*args)
+        except RuntimeError:  # the window was closed while the run went on
+            pass
+
+    def _progress(self, label: str) -> Progress:
+        progress = Progress()
+        progress.subscribe(lambda event, task: self._send(self.task_event, label, event, _snapshot(task)))
+        return progress
+
+    def _launch(self, body) -> bool:
+        if self.running:
+            return False
+        self.token = CancelToken()
+        self._thread = threading.Thread(target=self._work, args=(body, self.token), daemon=True, name="sispo-run")
+        self._thread.start()
+        return True
+
+    def _work(self, body, token) -> None:
+        handler = _LogForwarder(lambda line: self._send(self.log_line, line))
+        logger = logging.getLogger("sispo")
+        logger.addHandler(handler)
+        if logger.level == logging.NOTSET or logger.level > logging.INFO:
+            logger.setLevel(logging.INFO)
+        results: dict = {}
+        try:
+            status, error = body(token, results)
+        except Cancelled as exc:
+            status, error = "cancelled", str(exc)
+            self._send(self.log_line, f"cancelled: {exc}")
+        except Exception as exc:  # never lost silently: shown in the log and the status line
+            status, error = "failed", f"{type(exc).__name__}: {exc}"
+            self._send(self.log_line, f"run failed: {error}")
+        finally:
+            logger.removeHandler(handler)
+        self._send(self.run_finished, status, error, results)
+
+
+def _snapshot(task) -> dict:
+    return {"name": task.name, "total": task.total, "done": task.done, "cached": task.cached, "failed": task.failed,
+            "status": task.status, "message": task.message, "fraction": task.fraction, "eta_s": task.eta_s}
+
+
+def format_eta(seconds: float | None) -> str:
+    """``None`` -> '', 75 -> '1:15'."""
+    if seconds is None:
+        return ""
+    s = int(round(seconds))
+    return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}" if s >= 3600 else f"{s // 60}:{s % 60:02d}"
+
+
+class JobsPanel(QWidget):
+    """Per-stage progress rows, Run/Cancel/Retry buttons, worker count and the run log."""
+
+    COLUMNS = ("run", "stage", "status", "progress", "items", "ETA", "message")
+
+    def __init__(self, parent=None):
+        super().__init__(parent)
+        self.run_button = QPushButton("Run")
+        self.run_button.setToolTip("Run the stale stages in the background (F5)")
+        self.cancel_button = QPushButton("Cancel")
+        self.cancel_button.setEnabled(False)
+        self.retry_button = QPushButton("Retry failed")
+        self.retry_button.setToolTip("Run again: finished frames come from the cache, failed ones are computed")
+        self.retry_button.setEnabled(False)
+        self.workers = QSpinBox()
+        self.workers.setRange(1, max(1, os.cpu_count() or 1))
+        self.workers.setValue(min(2, os.cpu_count() or 1))
+        self.workers.setPrefix("workers ")
+        self.state = QLabel("idle")
+        top = QHBoxLayout()
+        for w in (self.run_button, self.cancel_button, self.retry_button, self.workers):
+            top.addWidget(w)
+        top.addWidget(self.state, 1)
+        self.table = QTableWidget(0, len(self.COLUMNS))
+        self.table.setHorizontalHeaderLabels(self.COLUMNS)
+        self.table.verticalHeader().setVisible(False)
+        self.table.horizontalHeader().setStretchLastSection(True)
+        self.log = QPlainTextEdit()
+        self.log.setReadOnly(True)
+        self.log.setMaximumBlockCount(5000)
+        split = QSplitter(Qt.Vertical)
+        split.addWidget(self.table)
+        split.addWidget(self.log)
+        layout = QVBoxLayout(self)
+        layout.setContentsMargins(2, 2, 2, 2)
+        layout.addLayout(top)
+        layout.addWidget(split, 1)
+        self._rows: dict[tuple[str, str], int] = {}
+        self.controller = RunController(self)
+        self.controller.task_event.connect(self.on_task, Qt.QueuedConnection)
+        self.controller.log_line.connect(self.log.appendPlainText, Qt.QueuedConnection)
+        self.controller.run_finished.connect(self._on_finished, Qt.QueuedConnection)
+        self.cancel_button.clicked.connect(self.controller.cancel)
+        self.last_status = ""
+
+    def begin(self, launch) -> bool:
+        """Clear the rows and start a run: ``launch(controller, jobs)`` calls one of the controller's starts."""
+        if not launch(self.controller, self.workers.value()):
+            return False
+        self.table.setRowCount(0)
+        self._rows.clear()
+        self.last_status = "running"
+        self.state.setText("running...")
+        self.run_button.setEnabled(False)
+        self.retry_button.setEnabled(False)
+        self.cancel_button.setEnabled(True)
+        return True
+
+    def on_task(self, label: str, event: str, task: dict) -> None:
+        """Update (or add) the row of one stage of one run."""
+        key = (label, task["name"])
+        if key not in self._rows:
+            row = self.table.rowCount()
+            self.table.insertRow(row)
+            self._rows[key] = row
+            bar = QProgressBar()
+            bar.setRange(0, 1000)
+            self.table.setCellWidget(row, 3, bar)
+        row = self._rows[key]
+        items = f"{task['done']}/{task['total']}" + (f" ({task['cached']} cached)" if task["cached"] else "") + (
+            f", {task['failed']} failed" if task["failed"] else "")
+        for col, text in ((0, label), (1, task["name"]), (2, task["status"]), (4, items),
+                          (5, format_eta(task["eta_s"]) if task["status"] == "running" else ""),
+                          (6, task["message"])):
+            self.table.setItem(row, col, QTableWidgetItem(text))
+        self.table.cellWidget(row, 3).setValue(int(1000 * task["fraction"]))
+
+    def _on_finished(self, status: str, error: str, _results) -> None:
+        self.last_status = status
+        extra = ""
+        if status == "cancelled" and self.controller.cancel_requested_at:
+            extra = f" ({time.monotonic() - self.controller.cancel_requested_at:.2f} s after cancel)"
+            self.controller.cancel_requested_at = 0.0
+        self.state.setText(f"{status}{extra}" + (f": {error}" if error and status == "failed" else ""))
+        self.run_button.setEnabled(True)
+        self.cancel_button.setEnabled(False)
+        self.retry_button.setEnabled(status in ("failed", "cancelled"))

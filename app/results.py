@@ -1,0 +1,119 @@
+"""Reading stage results from the cache for the result tabs (no Qt).
+
+The tabs look up each stage's entry by the key the current project gives it
+(:func:`pipeline.staleness.stage_states`), so they always show the results of
+the parameters on screen, and "not run yet" when that key has no entry.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+STRETCHES = ("linear", "log", "asinh")
+
+
+def item_entry(cache, entry, item: str):
+    """The cache entry of one item (e.g. ``"f0007"``) of a stage entry, or None."""
+    if entry is None:
+        return None
+    key = entry.meta.get("items", {}).get(item)
+    return cache.get(key) if key else None
+
+
+def frame_item(k: int) -> str:
+    """Item id of frame ``k``."""
+    return f"f{k:04d}"
+
+
+def read_png(path) -> np.ndarray | None:
+    """A PNG as an array (8/16 bit kept), or None when absent."""
+    import cv2
+
+    if not path.is_file():
+        return None
+    return cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+
+
+def frame_image(cache, states: dict, kind: str, k: int, instrument) -> tuple[np.ndarray | None, str]:
+    """One frame of a stage for display: ``kind`` is 'raw', 'composed' or 'compressed'.
+
+    Returns the image (float radiance per unit irradiance for raw, ADU otherwise) and
+    its unit, or ``(None, reason)``.
+    """
+    stage = {"raw": "render", "composed": "compose", "compressed": "compress"}[kind]
+    state = states.get(stage)
+    if state is None or state.entry is None:
+        return None, f"{stage} not run yet for these parameters"
+    entry = item_entry(cache, state.entry, frame_item(k))
+    if entry is None:
+        return None, f"{stage}: frame {k} missing"
+    if kind == "raw":
+        from pipeline.render.images import full_frame
+
+        return full_frame(entry, instrument.width, instrument.height)[0], "radiance / irradiance [1/sr]"
+    image = read_png(entry.file("science.png" if kind == "composed" else "decoded.png"))
+    if image is None:
+        return None, f"{stage}: frame {k} has no image (lost on the link?)"
+    return image, "ADU"
+
+
+def stretch(image: np.ndarray, how: str, lo: float | None = None, hi: float | None = None) -> np.ndarray:
+    """Display stretch to 0..1: 'linear', 'log' (log1p of 1000 x) or 'asinh' (soft 2 % of the peak)."""
+    x = image.astype(np.float64)
+    lo = float(np.min(x)) if lo is None else lo
+    hi = float(np.max(x)) if hi is None else hi
+    span = hi - lo if hi > lo else 1.0
+    x = np.clip((x - lo) / span, 0.0, 1.0)
+    if how == "log":
+        return np.log1p(1000.0 * x) / np.log1p(1000.0)
+    if how == "asinh":
+        return np.arcsinh(x / 0.02) / np.arcsinh(1.0 / 0.02)
+    return x
+
+
+def difference(cache, states: dict, k: int) -> tuple[np.ndarray, str] | None:
+    """Signed difference received - composed of frame ``k`` (int64), with the codec label; None if missing."""
+    comp, compose = states.get("compress"), states.get("compose")
+    if comp is None or comp.entry is None or compose is None or compose.entry is None:
+        return None
+    sent_entry = item_entry(cache, comp.entry, frame_item(k))
+    ref_entry = item_entry(cache, compose.entry, frame_item(k))
+    if sent_entry is None or ref_entry is None:
+        return None
+    received, reference = read_png(sent_entry.file("decoded.png")), read_png(ref_entry.file("science.png"))
+    if received is None or reference is None:
+        return None
+    result = comp.entry.result
+    return received.astype(np.int64) - reference.astype(np.int64), f"{result['codec']} @ {result['level']}"
+
+
+def per_frame_metrics(cache, entry) -> list[dict]:
+    """The metrics of every compressed frame (item results), sorted by frame."""
+    rows = []
+    for item in sorted(entry.meta.get("items", {})):
+        e = item_entry(cache, entry, item)
+        if e is not None:
+            rows.append({"frame": item, **{k: v for k, v in e.result.items() if not isinstance(v, (list, dict))}})
+    return rows
+
+
+def flat_numbers(result: dict, prefix: str = "") -> dict[str, float]:
+    """Numeric leaves of a nested result mapping as ``{"a.b": value}`` (lists left out)."""
+    out: dict[str, float] = {}
+    for key, value in (result or {}).items():
+        if isinstance(value, bool):
+            continue
+        if isinstance(value, (int, float)):
+            out[prefix + key] = float(value)
+        elif isinstance(value, dict):
+            out.update(flat_numbers(value, f"{prefix}{key}."))
+    return out
+
+
+def format_axis(value):
+    """A study axis value for a table cell: numbers stay numbers, quantities and tables become text."""
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        return value
+    if isinstance(value, dict):
+        return ", ".join(f"{k}={v}" for k, v in value.items())
+    return str(value)

@@ -1,0 +1,287 @@
+"""Reconstruction, Performance and Study result tabs."""
+
+from __future__ import annotations
+
+from PySide6.QtCore import Qt
+from PySide6.QtWidgets import QComboBox, QHBoxLayout, QLabel, QSplitter, QTableWidget, QVBoxLayout, QWidget
+
+from . import results
+from .plots import PlotPane, fill_table
+
+NOT_RUN = "not run yet for these parameters"
+
+
+def stage_note(ctx, name: str) -> str:
+    """'' when the stage has a result; otherwise why not (not in this version, or not run yet)."""
+    if ctx.states is None:
+        return "no project"
+    if name not in ctx.states:
+        return f"{name}: not available in this version"
+    state = ctx.states[name]
+    if state.error:
+        return f"{name}: {state.error}"
+    return "" if state.entry is not None else f"{name}: {NOT_RUN}"
+
+
+def load_ply(path, scalars: tuple[str, ...]):
+    """A PLY as pyvista mesh and the first of ``scalars`` it carries (None if none); None when absent."""
+    if not path.is_file():
+        return None
+    import pyvista as pv
+
+    mesh = pv.read(str(path))
+    name = next((s for s in scalars if s in mesh.point_data), None)
+    return mesh, name
+
+
+class ReconstructionTab(QWidget):
+    """Reconstructed mesh coloured by error against the truth, completeness view, metrics and camera errors."""
+
+    title = "Reconstruction"
+
+    def __init__(self, parent=None):
+        super().__init__(parent)
+        self.note = QLabel("")
+        self.note.setWordWrap(True)
+        self.view_choice = QComboBox()
+        self.view_choice.addItems(["error of the reconstruction", "completeness of the truth"])
+        self.metrics = QTableWidget()
+        self.metrics.setSortingEnabled(True)
+        self.cameras = QTableWidget()
+        self.cameras.setSortingEnabled(True)
+        self._host = QWidget()
+        self._host_layout = QVBoxLayout(self._host)
+        self._host_layout.setContentsMargins(0, 0, 0, 0)
+        self.plotter = None  # made on first result (a second VTK window costs start-up time)
+        tables = QSplitter(Qt.Vertical)
+        tables.addWidget(self.metrics)
+        tables.addWidget(self.cameras)
+        split = QSplitter(Qt.Horizontal)
+        split.addWidget(self._host)
+        split.addWidget(tables)
+        split.setSizes([600, 400])
+        top = QHBoxLayout()
+        top.addWidget(self.view_choice)
+        top.addWidget(self.note, 1)
+        layout = QVBoxLayout(self)
+        layout.addLayout(top)
+        layout.addWidget(split, 1)
+        self.view_choice.currentIndexChanged.connect(lambda _: self._draw())
+        self._ctx = None
+        self.filled = False
+
+    def update_results(self, ctx) -> None:
+        """Show the evaluate/reconstruct results of the current parameters, or say why there are none."""
+        self._ctx = ctx
+        notes = [n for n in (stage_note(ctx, "reconstruct"), stage_note(ctx, "evaluate")) if n]
+        rec = ctx.states.get("reconstruct") if ctx.states else None
+        ev = ctx.states.get("evaluate") if ctx.states else None
+        rows = []
+        if rec is not None and rec.entry is not None:
+            r = rec.entry.result or {}
+            rows += [[f"reconstruct.{k}", v] for k, v in r.items() if isinstance(v, (int, float, str))]
+            rows += [["diagnosis", d] for d in r.get("diagnoses", [])]
+            rows += [[f"time.{k} [s]", v] for k, v in (r.get("timings_s") or {}).items()]
+        if ev is not None and ev.entry is not None:
+            r = ev.entry.result or {}
+            rows += [[k, v] for k, v in (r.get("metrics") or {}).items()]
+            rows += [[k, r[k]] for k in ("radius_m", "tau_m") if k in r]
+            cams = r.get("cameras") or {}
+            per = cams.get("per_frame") or []
+            headers = sorted({k for row in per for k in row}) if per and isinstance(per[0], dict) else []
+            fill_table(self.cameras, headers, [[row.get(h) for h in headers] for row in per])
+            rows += [[f"cameras.{k}", v] for k, v in cams.items() if isinstance(v, (int, float))]
+        else:
+            fill_table(self.cameras, [], [])
+        fill_table(self.metrics, ["quantity", "value"], rows)
+        self.note.setText("; ".join(notes) if notes else "")
+        self.filled = bool(rows)
+        self._draw()
+
+    def _draw(self) -> None:
+        ctx = self._ctx
+        ev = ctx.states.get("evaluate") if ctx and ctx.states else None
+        if ev is None or ev.entry is None:
+            if self.plotter is not None:
+                self.plotter.clear()
+            return
+        which = self.view_choice.currentIndex()
+        name, scalars = (("recon_error.ply", ("error_m",)) if which == 0 else
+                         ("truth_completeness.ply", ("distance_m", "covered")))
+        loaded = load_ply(ev.entry.file(name), scalars)
+        if self.plotter is None:
+            from pyvistaqt import QtInteractor
+
+            self.plotter = QtInteractor(self._host, multi_samples=0)
+            self.plotter.disable_anti_aliasing()
+            self._host_layout.addWidget(self.plotter.interactor)
+        p = self.plotter
+        p.clear()
+        if loaded is None:
+            p.add_text(f"{name} missing", font_size=10)
+        else:
+            mesh, scalar = loaded
+            kwargs = {"scalars": scalar, "cmap": "coolwarm" if scalar == "error_m" else "viridis",
+                      "scalar_bar_args": {"title": f"{scalar} [m]" if scalar != "covered" else "covered"}} if scalar else {}
+            if scalar == "error_m":
+                import numpy as np
+
+                limit = float(np.nanpercentile(np.abs(mesh.point_data[scalar]), 98)) or 1.0
+                kwargs["clim"] = (-limit, limit)
+            p.add_mesh(mesh, **kwargs) if mesh.n_cells else p.add_points(mesh, **kwargs)
+        p.reset_camera()
+        p.render()
+
+
+class PerformanceTab(QWidget):
+    """Speed against error: codec settings (encode time vs PSNR), reconstruction candidates, stage times."""
+
+    title = "Performance"
+
+    def __init__(self, parent=None):
+        super().__init__(parent)
+        self.note = QLabel("")
+        self.plot = PlotPane(size=(9.0, 4.0))
+        layout = QVBoxLayout(self)
+        layout.addWidget(self.note)
+        layout.addWidget(self.plot, 1)
+        self.filled = False
+
+    def update_results(self, ctx) -> None:
+        """Draw the plots from the current results and the last run's stage times."""
+        fig = self.plot.fresh_figure()
+        ax_codec, ax_recon, ax_time = fig.subplots(1, 3)
+        drawn = 0
+        comp = ctx.states.get("compress") if ctx.states else None
+        if comp is not None and comp.entry is not None:
+            settings: dict[str, list] = {}
+            for row in results.per_frame_metrics(ctx.cache, comp.entry):
+                item = results.item_entry(ctx.cache, comp.entry, row["frame"])
+                for p in item.result.get("rd", []):
+                    settings.setdefault(f"{p['codec']}@{p['level']:g}", []).append(p)
+            for label, pts in settings.items():
+                psnr = [p["psnr_db"] for p in pts if p["psnr_db"] is not None]
+                if psnr:
+                    enc = sum(p["encode_s"] for p in pts) / len(pts)
+                    ax_codec.scatter([1e3 * enc], [sum(psnr) / len(psnr)], s=18)
+                    ax_codec.annotate(label, (1e3 * enc, sum(psnr) / len(psnr)), fontsize=6)
+                    drawn += 1
+        ax_codec.set_xlabel("encode time per frame [ms]")
+        ax_codec.set_ylabel("PSNR [dB]")
+        ax_codec.set_title("codec settings: speed against error", fontsize=8)
+        ax_codec.grid(alpha=0.3)
+        rec = ctx.states.get("reconstruct") if ctx.states else None
+        if rec is not None and rec.entry is not None:
+            for cand in (rec.entry.result or {}).get("candidates", []):
+                nums = results.flat_numbers(cand)
+                t = next((v for k, v in nums.items() if "second" in k or k.endswith("_s")), None)
+                err = next((v for k, v in nums.items() if "error" in k or "accuracy" in k), None)
+                if t is not None and err is not None:
+                    ax_recon.scatter([t], [err], s=18)
+                    ax_recon.annotate(str(cand.get("name", cand.get("mapper", ""))), (t, err), fontsize=6)
+                    drawn += 1
+        ax_recon.set_title("reconstruction candidates: time against error" if rec is not None
+                           else "reconstruction: not available in this version", fontsize=8)
+        ax_recon.set_xlabel("time [s]")
+        ax_recon.grid(alpha=0.3)
+        records = ctx.last_records or []
+        if records:
+            ax_time.barh([r.name for r in records], [r.seconds for r in records],
+                         color=["#9e9e9e" if r.cache_hit else "#1f77b4" for r in records])
+            ax_time.invert_yaxis()
+            drawn += 1
+        ax_time.set_xlabel("wall time of the last run [s] (grey: from cache)")
+        ax_time.set_title("stage times", fontsize=8)
+        self.note.setText("" if drawn else "No results yet: run the project (F5).")
+        self.plot.draw()
+        self.filled = drawn > 0
+
+
+class StudyTab(QWidget):
+    """One row per study run (sortable), and a metric plotted against a parameter."""
+
+    title = "Study"
+
+    def __init__(self, parent=None):
+        super().__init__(parent)
+        self.note = QLabel("")
+        self.table = QTableWidget()
+        self.table.setSortingEnabled(True)
+        self.x_axis = QComboBox()
+        self.y_axis = QComboBox()
+        self.plot = PlotPane(size=(6.0, 3.5))
+        top = QHBoxLayout()
+        top.addWidget(self.note, 1)
+        top.addWidget(QLabel("plot"))
+        top.addWidget(self.y_axis)
+        top.addWidget(QLabel("against"))
+        top.addWidget(self.x_axis)
+        split = QSplitter(Qt.Vertical)
+        split.addWidget(self.table)
+        split.addWidget(self.plot)
+        layout = QVBoxLayout(self)
+        layout.addLayout(top)
+        layout.addWidget(split, 1)
+        self.x_axis.currentTextChanged.connect(lambda _: self._draw())
+        self.y_axis.currentTextChanged.connect(lambda _: self._draw())
+        self._rows: list[dict] = []
+        self.filled = False
+
+    def update_results(self, ctx) -> None:
+        """Rebuild the table from the study's runs and their cached results."""
+        from pipeline.project import ProjectError
+        from pipeline.project.study import expand_study
+        from pipeline.staleness import stage_states
+
+        if ctx.project is None:
+            return
+        try:
+            runs = expand_study(ctx.project)
+        except ProjectError as exc:
+            self.note.setText(f"study: {exc}")
+            return
+        self._rows = []
+        for run in runs:
+            states = ctx.states if len(runs) == 1 else stage_states(run.project, ctx.graph, ctx.cache)
+            row = {"run": run.run_id, **{k: results.format_axis(v) for k, v in run.overrides.items()}}
+            row["stages done"] = f"{sum(s.entry is not None for s in states.values())}/{len(states)}"
+            for name, state in states.items():
+                if state.entry is not None and name != "scene":
+                    result = state.entry.result or {}
+                    source = result.get("metrics", result) if name == "evaluate" else result
+                    row.update({f"{name}.{k}": v for k, v in results.flat_numbers(source).items()
+                                if not k.startswith(("noise_check", "downlink"))})
+            self._rows.append(row)
+        headers = list(dict.fromkeys(k for row in self._rows for k in row))
+        fill_table(self.table, headers, [[row.get(h) for h in headers] for row in self._rows])
+        axes = list(runs[0].overrides) if runs and runs[0].overrides else ["run"]
+        metrics = [h for h in headers if any(isinstance(r.get(h), float) for r in self._rows)]
+        for combo, names in ((self.x_axis, axes), (self.y_axis, metrics)):
+            keep = combo.currentText()
+            combo.blockSignals(True)
+            combo.clear()
+            combo.addItems(names)
+            if keep in names:
+                combo.setCurrentText(keep)
+            elif combo is self.y_axis and "compress.psnr_db_mean" in names:
+                combo.setCurrentText("compress.psnr_db_mean")
+            combo.blockSignals(False)
+        done = sum(1 for r in self._rows if len(r) > len(axes) + 2)
+        self.note.setText(f"{len(runs)} runs ({ctx.project.model.study.mode}), {done} with results"
+                          if len(runs) > 1 else "No study axes: one run (add [study.axes] to sweep parameters).")
+        self.filled = done > 0
+        self._draw()
+
+    def _draw(self) -> None:
+        x_name, y_name = self.x_axis.currentText(), self.y_axis.currentText()
+        fig = self.plot.fresh_figure()
+        ax = fig.add_subplot(111)
+        pts = [(r.get(x_name), r.get(y_name)) for r in self._rows if isinstance(r.get(y_name), float)]
+        if pts:
+            xs = [p[0] for p in pts]
+            numeric = all(isinstance(x, (int, float)) for x in xs)
+            ax.plot(xs if numeric else [str(x) for x in xs], [p[1] for p in pts], "o", ms=5)
+            ax.set_xlabel(x_name)
+            ax.set_ylabel(y_name)
+            ax.grid(alpha=0.3)
+        self.plot.draw()

@@ -1,0 +1,105 @@
+"""Running from the GUI: one end-to-end run fills every result tab; cancel stops a render within 2 s."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+
+pytest.importorskip("PySide6")
+pytest.importorskip("pyvistaqt")
+
+from conftest import replace_line  # noqa: E402
+from gui_helpers import close_window, gui_state, open_window, save_shot  # noqa: E402,F401
+
+
+def _reduced(path):
+    """quick.sispo at 20 frames with the terminator in view (reconstructs), two RD codecs."""
+    replace_line(path, 'side = "with_sunnyside"', 'side = "with_terminator"')
+    replace_line(path, 'focal_length = "50 mm"', 'focal_length = "80 mm"')
+    replace_line(path, 'duration = "40 s"\nframes = 40', 'duration = "20 s"\nframes = 20')
+    replace_line(path, '  { codec = "jpegls", levels = [0, 2, 8] },\n', "")
+    return path
+
+
+def _wait_run(win, qtbot, timeout_s):
+    qtbot.waitUntil(lambda: win.jobs.last_status not in ("", "running"), timeout=int(timeout_s * 1000))
+    return win.jobs.last_status
+
+
+def test_run_fills_every_result_tab(qtbot, quick_copy, monkeypatch, tmp_path):
+    from PySide6.QtCore import QPointF, Qt
+    from PySide6.QtGui import QMouseEvent
+
+    path = _reduced(quick_copy)
+    win = open_window(qtbot, path, cache_dir=tmp_path / "cache")
+    assert win.stale_stages() == list(win.graph.stages)
+    assert win.run()
+    status = _wait_run(win, qtbot, 600)
+    assert status == "ok", win.jobs.state.text() + "\n" + win.jobs.log.toPlainText()[-3000:]
+    assert win.stale_stages() == [] and win.stale_label.text().startswith("up to date")
+    stages = [win.jobs.table.item(r, 1).text() for r in range(win.jobs.table.rowCount())]
+    assert stages == list(win.graph.stages)
+    assert all(win.jobs.table.cellWidget(r, 3).value() == 1000 for r in range(len(stages)))
+    save_shot(win, "after_run", readme=True)
+
+    frames = win.result_tabs[0]
+    win.tabs.setCurrentWidget(frames)
+    win.timeline.slider.setValue(10)
+    qtbot.waitUntil(lambda: frames.filled and frames._ctx.frame == 10, timeout=10000)
+    shown = {}
+    for kind in ("raw", "composed", "compressed"):
+        frames.kind.setCurrentText(kind)
+        assert frames.filled, kind
+        shown[kind] = frames.view.data.copy()
+    assert shown["raw"].dtype.kind == "f" and shown["composed"].shape == shown["raw"].shape == (256, 320)
+    for stretch in ("linear", "log", "asinh"):
+        frames.stretch.setCurrentText(stretch)
+        assert frames.filled
+    frames.kind.setCurrentText("composed")
+    view = frames.view
+    centre = QPointF(view.width() / 2, view.height() / 2)
+    view.mouseMoveEvent(QMouseEvent(QMouseEvent.MouseMove, centre, centre, Qt.NoButton, Qt.NoButton, Qt.NoModifier))
+    x, y = view.pixel_at(centre.x(), centre.y())
+    assert frames.pixel.text() == f"pixel ({x}, {y}) = {float(shown['composed'][y, x]):.6g} ADU"
+    save_shot(win, "tab_frames", readme=True)
+
+    for tab, name in zip(win.result_tabs[1:], ("tab_compression", "tab_reconstruction", "tab_performance",
+                                                "tab_study")):
+        win.tabs.setCurrentWidget(tab)
+        qtbot.waitUntil(lambda tab=tab: tab.filled, timeout=20000)
+        save_shot(win, name, readme=name in ("tab_compression", "tab_reconstruction"))
+    compression, recon, _, study = win.result_tabs[1:]
+    assert compression.table.rowCount() == 20 and "png @ 6" in compression.summary.text()
+    assert recon.metrics.rowCount() > 5 and recon.plotter is not None
+    quantities = [recon.metrics.item(r, 0).text() for r in range(recon.metrics.rowCount())]
+    assert any(q.startswith("accuracy") for q in quantities) and "reconstruct.chosen" in quantities
+    recon.view_choice.setCurrentIndex(1)  # completeness view of the truth
+    assert study.table.rowCount() == 1
+
+    out = tmp_path / "exported"
+    assert win.start_export(path, out)
+    assert _wait_run(win, qtbot, 300) == "ok", win.jobs.log.toPlainText()[-2000:]
+    assert (out / "report.html").is_file() and (out / "manifest.json").is_file()
+    close_window(win, monkeypatch)
+
+
+def test_cancel_a_running_render_within_two_seconds(qtbot, quick_copy, monkeypatch, tmp_path):
+    win = open_window(qtbot, quick_copy, cache_dir=tmp_path / "cache", wait_preview=False)
+    assert win.run()
+
+    def render_running():
+        rows = [r for r in range(win.jobs.table.rowCount()) if win.jobs.table.item(r, 1).text() == "render"]
+        return rows and win.jobs.table.item(rows[0], 2).text() == "running"
+
+    qtbot.waitUntil(render_running, timeout=120000)
+    time.sleep(1.0)  # the Blender workers are busy
+    started = time.monotonic()
+    win.jobs.cancel_button.click()
+    status = _wait_run(win, qtbot, 10)
+    elapsed = time.monotonic() - started
+    assert status == "cancelled" and elapsed <= 2.0, (status, elapsed)
+    assert "cancelled" in win.jobs.state.text() and win.jobs.retry_button.isEnabled()
+    assert "render" in win.stale_stages()
+    save_shot(win.jobs, "jobs_cancelled")
+    close_window(win, monkeypatch)

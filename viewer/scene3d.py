@@ -1,0 +1,89 @@
+"""Geometry of the 3D fly-by view as pyvista meshes (no Qt).
+
+Everything is drawn in ICRF axes centred on the body (metres): the truth shape
+rotated into its orientation at a frame, the spacecraft trajectory, camera
+frusta (apex at the camera, far corners at the body distance), the Sun
+direction and the body's axes.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def faces_to_vtk(faces: np.ndarray) -> np.ndarray:
+    """Triangle index array (N, 3) -> VTK cell array ``[3, a, b, c, ...]``."""
+    faces = np.asarray(faces, dtype=np.int64)
+    return np.column_stack([np.full(len(faces), 3, dtype=np.int64), faces]).ravel()
+
+
+def truth_mesh(vertices: np.ndarray, faces: np.ndarray):
+    """The truth shape in body-fixed axes (pyvista ``PolyData``)."""
+    import pyvista as pv
+
+    return pv.PolyData(np.asarray(vertices, dtype=np.float64), faces_to_vtk(faces))
+
+
+def body_matrix(arrays: dict, k: int) -> np.ndarray:
+    """4x4 transform body-fixed -> ICRF at frame ``k`` (for an actor's user matrix)."""
+    m = np.eye(4)
+    m[:3, :3] = np.asarray(arrays["R_body_from_icrf"][k]).T
+    return m
+
+
+def trajectory(arrays: dict):
+    """Polyline of the camera positions relative to the body (ICRF)."""
+    import pyvista as pv
+
+    points = np.asarray(arrays["rel_r_m"], dtype=np.float64)
+    if len(points) < 2:
+        return pv.PolyData(points)
+    return pv.lines_from_points(points)
+
+
+def frustum_points(arrays: dict, k: int, instrument, length: float | None = None) -> np.ndarray:
+    """Apex and the four far corners of frame ``k``'s view frustum, ICRF (5, 3)."""
+    pos = np.asarray(arrays["rel_r_m"][k], dtype=np.float64)
+    R = np.asarray(arrays["R_cam_from_icrf"][k])  # ICRF -> camera (+z boresight, +x right, +y down)
+    f_px = instrument.focal_length / instrument.pixel_pitch
+    d = float(np.linalg.norm(pos)) if length is None else length
+    hw, hh = instrument.width / 2 / f_px, instrument.height / 2 / f_px
+    corners = np.array([[-hw, -hh, 1.0], [hw, -hh, 1.0], [hw, hh, 1.0], [-hw, hh, 1.0]]) * d
+    return np.vstack([pos, pos + corners @ R])
+
+
+def frusta(arrays: dict, frames, instrument, length: float | None = None):
+    """Wire frusta of several frames (lines apex-corner and around the far rectangle)."""
+    import pyvista as pv
+
+    points, lines = [], []
+    for n, k in enumerate(frames):
+        points.append(frustum_points(arrays, k, instrument, length))
+        b = 5 * n
+        for c in range(4):
+            lines += [2, b, b + 1 + c, 2, b + 1 + c, b + 1 + (c + 1) % 4]
+    if not points:
+        return pv.PolyData()
+    return pv.PolyData(np.vstack(points), lines=np.asarray(lines, dtype=np.int64))
+
+
+def sampled_frames(count: int, shown: int = 12) -> list[int]:
+    """Up to ``shown`` evenly spaced frame indices of ``count`` frames."""
+    return sorted({int(round(x)) for x in np.linspace(0, count - 1, min(count, shown))})
+
+
+def sun_arrow(arrays: dict, k: int, length: float):
+    """Arrow from the body centre towards the Sun (ICRF)."""
+    import pyvista as pv
+
+    return pv.Arrow(start=(0.0, 0.0, 0.0), direction=np.asarray(arrays["sun_dir"][k], dtype=np.float64),
+                    scale=float(length), tip_length=0.15, shaft_radius=0.015, tip_radius=0.05)
+
+
+def body_axes(arrays: dict, k: int, length: float) -> list[tuple[object, str]]:
+    """The body's x (red), y (green) and z = spin pole (blue) axes at frame ``k`` as (line, colour)."""
+    import pyvista as pv
+
+    R_body_to_icrf = np.asarray(arrays["R_body_from_icrf"][k]).T
+    return [(pv.Line((0.0, 0.0, 0.0), tuple(R_body_to_icrf[:, i] * length)), colour)
+            for i, colour in enumerate(("red", "green", "blue"))]
