@@ -200,6 +200,13 @@ def _study_report(project, outcomes: list[RunOutcome], folder: Path) -> str:
     figure = _study_rd_figure(outcomes)
     if figure:
         sections.append(("Data volume against quality", rep.img_tag(figure, "study rate-distortion")))
+    from .evaluate.study import accuracy_volume_figure, study_rows
+
+    recon_rows = study_rows(outcomes)
+    if recon_rows:
+        sections.append(("Reconstruction against data volume", rep.table(
+            ["run", "parameters", "bytes sent", "accuracy median [% R]", "completeness observed [%]", "F-score"],
+            recon_rows, (2, 3, 4, 5)) + rep.img_tag(accuracy_volume_figure(outcomes), "accuracy against data volume")))
     return rep.page(project.model.project.name, sections,
                     subtitle=f"{len(outcomes)} runs ({project.model.study.mode} of {len(project.model.study.axes)} axes)")
 

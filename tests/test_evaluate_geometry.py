@@ -136,3 +136,14 @@ def test_metrics_of_a_perfect_and_of_a_wrong_reconstruction():
     bad = metrics.scores(np.abs(signed_w), signed_w, comp_w, observed, radius, tau)
     assert bad["accuracy_median_pct_R"] == pytest.approx(5.0, abs=0.3) and bad["bias_m"] < 0
     assert bad["completeness_observed"] < 0.05 and bad["fscore"] < 0.05
+
+
+def test_far_points_get_the_nearest_vertex_within_one_edge():
+    """Beyond ``exact_below`` the distance is the nearest vertex's: never below exact, at most an edge above."""
+    sphere = trimesh.creation.icosphere(4, radius=100.0)
+    md = MeshDistance(sphere.vertices, sphere.faces)
+    P = np.random.default_rng(0).normal(size=(300, 3)) * 300
+    exact = brute_force_distance(P, sphere.vertices, sphere.faces)
+    fast = md.query(P, exact_below=10.0)[0]
+    assert np.all(fast >= exact - 1e-9) and np.all(fast - exact <= md.edge_max)
+    np.testing.assert_allclose(fast[exact < 10.0], exact[exact < 10.0], atol=1e-9)

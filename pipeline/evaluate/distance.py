@@ -58,6 +58,8 @@ class MeshDistance:
         tri = self.vertices[self.faces]
         self.centroids = tri.mean(axis=1)
         radius = np.linalg.norm(tri - self.centroids[:, None, :], axis=2).max(axis=1)
+        self.edge_max = float(np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2).max()) if len(tri) else 0.0
+        self._vtree = None
         normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
         self.normals = normals / np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-300)
         base = max(float(np.median(radius)), 1e-300)
@@ -76,9 +78,8 @@ class MeshDistance:
         rows = np.arange(len(pts))
         return d[rows, j], q[rows, j], cand[rows, j]
 
-    def _group(self, pts: np.ndarray, idx: np.ndarray, tree, r_max: float, k: int, exact_below: float):
-        """Exact nearest face of one radius class: k nearest centroids, widened until the bound holds
-        (or until the bound alone shows the distance exceeds ``exact_below``)."""
+    def _group(self, pts: np.ndarray, idx: np.ndarray, tree, r_max: float, k: int):
+        """Exact nearest face of one radius class: k nearest centroids, widened until the bound holds."""
         n = len(pts)
         d, q, f = np.full(n, np.inf), np.zeros((n, 3)), np.zeros(n, np.int64)
         todo = np.arange(n)
@@ -90,39 +91,65 @@ class MeshDistance:
             if kk == len(idx):
                 break
             bound = dc[:, -1] - r_max  # no face outside the k nearest centroids is nearer than this
-            todo = todo[(d[todo] > bound) & (bound < exact_below)]
+            todo = todo[d[todo] > bound]
             k *= 4
         return d, q, f
 
     def query(self, points: np.ndarray, exact_below: float = np.inf) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Distance [m], closest point (n, 3) and face index of each point.
 
-        Distances are exact; with ``exact_below`` a distance already proven larger than it may be an
-        upper bound (enough for a threshold test, much faster for points far from the mesh).
+        Distances are exact; with ``exact_below``, a point whose nearest vertex is farther than
+        ``exact_below`` + the longest edge gets the distance to that vertex (at most one edge length above
+        the exact value; far points of a grossly wrong model are otherwise slow to prove).
         """
         points = np.asarray(points, np.float64)
         n = len(points)
         best_d = np.full(n, np.inf)
         best_q = np.zeros((n, 3))
         best_f = np.zeros(n, np.int64)
+        near = np.ones(n, bool)
+        if np.isfinite(exact_below) and n:
+            dv, iv = self._vertex_tree().query(points, k=1, workers=-1)
+            near = dv <= exact_below + self.edge_max
+            best_d[~near], best_q[~near] = dv[~near], self.vertices[iv[~near]]
+            best_f[~near] = self._vertex_face[iv[~near]]
+        points_all, index = points, np.nonzero(near)[0]
+        points = points_all[index]
+        n = len(points)
+        near_d, near_q, near_f = np.full(n, np.inf), np.zeros((n, 3)), np.zeros(n, np.int64)
+        self._query_exact(points, near_d, near_q, near_f)
+        best_d[index], best_q[index], best_f[index] = near_d, near_q, near_f
+        return best_d, best_q, best_f
+
+    def _vertex_tree(self):
+        from scipy.spatial import cKDTree
+
+        if getattr(self, "_vtree", None) is None:
+            self._vtree = cKDTree(self.vertices)
+            self._vertex_face = np.zeros(len(self.vertices), np.int64)
+            self._vertex_face[self.faces.ravel()] = np.repeat(np.arange(len(self.faces)), 3)
+        return self._vtree
+
+    def _query_exact(self, points, best_d, best_q, best_f) -> None:
+        """Fill the best distance, point and face of each point (exact)."""
+        n = len(points)
         for start in range(0, n, CHUNK):
             sl = slice(start, min(n, start + CHUNK))
             pts = points[sl]
             for idx, tree, r_max, k in self.groups:
-                d, q, f = self._group(pts, idx, tree, r_max, k, exact_below)
+                d, q, f = self._group(pts, idx, tree, r_max, k)
                 better = d < best_d[sl]
                 best_d[sl][better] = d[better]
                 best_q[sl][better] = q[better]
                 best_f[sl][better] = f[better]
-        return best_d, best_q, best_f
 
-    def signed(self, points: np.ndarray) -> np.ndarray:
+    def signed(self, points: np.ndarray, exact_below: float = np.inf) -> np.ndarray:
         """Signed distance [m]: positive outside (along the closest face's normal), negative inside.
 
         The sign comes from the closest face's normal; near edges and vertices of a sharp crease it can
         be wrong for points very close to the surface (the magnitude is exact either way).
         """
-        d, q, f = self.query(points)
+        d, q, f = self.query(points, exact_below)
         side = np.einsum("ij,ij->i", np.asarray(points, float) - q, self.normals[f])
         return np.where(side < 0, -d, d)
 

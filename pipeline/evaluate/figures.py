@@ -48,10 +48,11 @@ def overlay_figure(truth_v, truth_f, recon_v, recon_f, recon_err, truth_dist, tr
     shade = splat(tp, np.clip(tn @ light, 0, 1), view, up, size, extent)
     status = np.where(~truth_observed_v[nearest], 0.5, np.where(truth_dist[nearest] <= tau, 1.0, 0.0))
     comp = splat(tp, status, view, up, size, extent)
-    ax = fig.add_subplot(131)
+    panels = [fig.add_subplot(131), fig.add_subplot(132), fig.add_subplot(133)]
+    ax = panels[0]
     ax.imshow(shade, cmap="gray", vmin=0, vmax=1)
     ax.set_title("truth (shaded)", fontsize=9)
-    ax = fig.add_subplot(132)
+    ax = panels[1]
     if recon_f is not None and len(recon_f):
         rp, _ = sample_surface(recon_v, recon_f, n, seed)
         rnear = cKDTree(recon_v).query(rp, k=1)[1]
@@ -62,12 +63,12 @@ def overlay_figure(truth_v, truth_f, recon_v, recon_f, recon_err, truth_dist, tr
     im = ax.imshow(err_img, cmap="RdBu_r", vmin=-lim, vmax=lim)
     fig.colorbar(im, ax=ax, fraction=0.046, pad=0.02).set_label("signed error [m] (+ outside)", fontsize=8)
     ax.set_title("reconstruction, error against truth", fontsize=9)
-    ax = fig.add_subplot(133)
+    ax = panels[2]
     from matplotlib.colors import ListedColormap
 
     ax.imshow(comp, cmap=ListedColormap(["#d62728", "#bbbbbb", "#2ca02c"]), vmin=0, vmax=1)
     ax.set_title(f"truth: green within tau={tau:.2f} m, red missed, grey unobserved", fontsize=8)
-    for ax in fig.axes[:3]:
+    for ax in panels:
         ax.set_xticks([])
         ax.set_yticks([])
     return rep.figure_png(fig)

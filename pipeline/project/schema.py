@@ -292,7 +292,7 @@ class Reconstruction(Section):
     overlap: integer(ge=1, le=1000) = Field(10, description="Sequential matching: neighbours per frame.")
     quadratic_overlap: bool = Field(True, description="Sequential matching: also frames 2^k apart.")
     mappers: list[Literal["incremental", "global", "prior", "known_poses"]] = Field(
-        ["incremental", "global", "known_poses"], min_length=1,
+        ["incremental", "prior", "known_poses"], min_length=1,
         description="Candidates computed; the chosen one is picked by observable quality only.")
     prior_sigma: Length = Field("10 m", description="Position prior sigma of the 'prior' mapper (and spatial matching).")
     pose_position_error: quantity("length", ge=0.0) = Field(

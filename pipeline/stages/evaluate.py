@@ -25,7 +25,7 @@ class EvaluateStage(Stage):
 
     name = "evaluate"
     title = "Evaluation against the truth"
-    STAGE_VERSION = 1
+    STAGE_VERSION = 2
     depends_on = ("scene", "reconstruct")
 
     def params(self, model) -> dict:
@@ -72,9 +72,10 @@ class EvaluateStage(Stage):
             ctx.progress.message(self.name, f"scoring {cand['name']}")
             t0 = time.monotonic()
             arrays = dict(np.load(recon_dir / cand["folder"] / "model.npz"))
-            s, A, T, info = self._align(arrays, scene)
+            ref = recon_dir / recon["reference"] if recon.get("reference") else None
+            s, A, T, info = self._align(arrays, scene, truth, recon_dir / cand["folder"], ref)
             pts = align.apply(s, A, T, arrays["points"])
-            signed = truth.signed(pts)
+            signed = truth.signed(pts, exact_below=0.1 * radius)
             comp = metrics.nearest_point_distance(samples, pts)
             candidates[cand["name"]] = {
                 "metrics": metrics.scores(np.abs(signed), signed, comp, observed, radius, tau),
@@ -85,7 +86,12 @@ class EvaluateStage(Stage):
                 "seconds": time.monotonic() - t0}
             transforms[cand["name"]], distances[f"{cand['name']} (sparse)"] = (s, A, T), np.abs(signed)
         chosen = recon["chosen"]
-        result = {"enabled": True, "radius_m": radius, "tau_m": tau, "tolerance": cfg.tolerance, "chosen": chosen,
+        notes = [f"Model '{name}' is depth-reversed (a mirror image of the body; track residual "
+                 f"{c['alignment']['tracks']['residual_median_m']:.1f} m, mirrored "
+                 f"{c['alignment']['tracks']['mirror_residual_median_m']:.1f} m): the weak-perspective ambiguity "
+                 "of a narrow field of view. Its scores are those of a wrong shape."
+                 for name, c in candidates.items() if c["alignment"].get("tracks", {}).get("mirrored")]
+        result = {"diagnoses": notes, "enabled": True, "radius_m": radius, "tau_m": tau, "tolerance": cfg.tolerance, "chosen": chosen,
                   "observed_fraction": float(observed.mean()), "seen_fraction": float(seen.mean()),
                   "candidates": candidates, "sparse": candidates[chosen]["metrics"],
                   "cameras": candidates[chosen]["cameras"], "alignment": candidates[chosen]["alignment"]}
@@ -107,15 +113,32 @@ class EvaluateStage(Stage):
         result["timings_s"] = {**timings, "total_s": time.monotonic() - started}
         return result
 
-    def _align(self, arrays, scene):
-        """Camera-based similarity only: ICP on a few hundred noisy sparse points drifts (measured: 0.6 deg
-        and 200 m away from the exact alignment of the known-poses model), so it refines meshes only."""
+    def _align(self, arrays, scene, truth, cand_dir: Path, ref_dir: Path | None):
+        """The better of two similarities by the median point-to-truth distance (an evaluation may use
+        the truth): from the camera orientations and centres, and through tracks shared with the exact-pose
+        triangulation (:mod:`pipeline.evaluate.tracks`). Under weak perspective the SfM cameras can be off
+        by hundreds of metres while the structure is accurate; the camera-based result is always reported.
+        Sparse points are not ICP-refined: on a few hundred noisy points ICP drifted 0.6 deg and 200 m away
+        from the exact alignment of the known-poses model; meshes are."""
+        import numpy as np
+
         from ..evaluate import align
+        from ..evaluate.tracks import from_tracks
 
         R_body = scene["R_cam_from_body"][arrays["frames"]]
         c_body = scene["cam_pos_body_m"][arrays["frames"]]
-        s, A, T = align.from_cameras(arrays["R"], arrays["centres"], R_body, c_body)
-        return s, A, T, {"icp": None}
+        options = {"cameras": align.from_cameras(arrays["R"], arrays["centres"], R_body, c_body)}
+        info: dict = {"icp": None}
+        if ref_dir is not None and ref_dir != cand_dir:
+            tracks = from_tracks(cand_dir, ref_dir)
+            if tracks is not None:
+                options["tracks"] = (tracks.pop("s"), tracks.pop("A"), tracks.pop("T"))
+                info["tracks"] = tracks
+        medians = {name: float(np.median(truth.query(align.apply(*sim, arrays["points"]), exact_below=1e3)[0]))
+                   for name, sim in options.items()}
+        method = min(medians, key=medians.get)
+        info.update(method=method, median_m_by_method=medians)
+        return (*options[method], info)
 
     def _mesh(self, ctx, folder, mesh_file, transform, truth, truth_v, truth_f, samples, observed, radius, tau,
               distances, scene, frames) -> dict:
@@ -136,13 +159,13 @@ class EvaluateStage(Stage):
             s2, A2, T2, icp = align.icp(rs, truth, 1.0, np.eye(3), np.zeros(3), seed=cfg.seed, exact_below=0.05 * radius)
             verts, rs = align.apply(s2, A2, T2, verts), align.apply(s2, A2, T2, rs)
             icp.update(rotation_deg=float(np.degrees(align.rotation_angle(A2))), translation_m=float(np.linalg.norm(T2)))
-        signed = truth.signed(rs)
+        signed = truth.signed(rs, exact_below=0.1 * radius)
         recon = MeshDistance(verts, faces)
         comp = np.empty(len(samples))  # exact where observed; elsewhere only "beyond tau" must be right
-        comp[observed] = recon.query(samples[observed])[0]
+        comp[observed] = recon.query(samples[observed], exact_below=0.1 * radius)[0]
         comp[~observed] = recon.query(samples[~observed], exact_below=2.0 * tau)[0]
         distances["mesh"] = np.abs(signed)
-        vertex_err = truth.signed(verts)
+        vertex_err = truth.signed(verts, exact_below=0.1 * radius)
         self._write_overlays(ctx, folder, verts, faces, vertex_err, truth_v, truth_f, samples, observed,
                              recon.query(truth_v, exact_below=2.0 * tau)[0], tau, scene, frames)
         return {"mesh": metrics.scores(np.abs(signed), signed, comp, observed, radius, tau), "mesh_icp": icp,
@@ -185,9 +208,13 @@ class EvaluateStage(Stage):
                            "completeness observed [%]", "completeness all [%]", "F-score", "chamfer [m]",
                            "Hausdorff [m]"], rows, (3, 4, 5, 6, 7))
         cam_rows = [[name, f"{c['cameras']['position_error_m_mean']:.2f}", f"{c['cameras']['rotation_error_deg_mean']:.4f}",
-                     f"{c['alignment']['scale']:.5g}"] for name, c in r["candidates"].items()]
+                     f"{c['alignment']['scale']:.5g}", c["alignment"].get("method", ""),
+                     ", ".join(f"{k} {v:.2f}" for k, v in c["alignment"].get("median_m_by_method", {}).items())]
+                    for name, c in r["candidates"].items()]
         body += rep.table(["candidate", "camera position error mean [m]", "rotation error mean [deg]",
-                           "alignment scale"], cam_rows, (1, 2, 3))
+                           "alignment scale", "alignment used", "median distance by alignment [m]"], cam_rows, (1, 2, 3))
+        for line in r.get("diagnoses", []):
+            body += f"<p class='warn'>{rep.escape(line)}</p>"
         for name in ("overlay.png", "errors.png"):
             path = entry.file(name)
             if path.exists():

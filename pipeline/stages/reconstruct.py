@@ -5,6 +5,8 @@ Files written:
 * ``sparse/`` — the chosen COLMAP model (``cameras.bin``, ``images.bin``, ``points3D.bin``; open it in
   COLMAP's GUI with ``images/`` as the image folder);
 * ``images/`` — the frames as given to SIFT (received frames after the contrast stretch);
+* ``reference/`` — the triangulation from the exact simulated poses (when no exact known-poses
+  candidate already is one), used by the evaluation to align models through shared tracks;
 * ``candidates/<mapper>/`` — every mapper's model, its points (``points.ply``) and ``model.npz``
   (arrays of :func:`pipeline.reconstruct.sfm.model_arrays`);
 * ``model.npz``, ``sparse_points.ply`` — the chosen model's arrays and points;
@@ -33,7 +35,7 @@ class ReconstructStage(Stage):
 
     name = "reconstruct"
     title = "Reconstruction"
-    STAGE_VERSION = 1
+    STAGE_VERSION = 2
     depends_on = ("scene", "compose", "compress")
 
     def params(self, model) -> dict:
@@ -88,11 +90,12 @@ class ReconstructStage(Stage):
                 models[name] = (model, arrays)
             timings[f"mapper_{name}_s"] = cand.seconds
             candidates.append(cand)
+        result_reference = self._reference(ctx, folder, work, images, scene, cfg, candidates)
         chosen = sfm.choose(candidates)
         result = {"enabled": True, "frames": int(ctx.model.sampling.frames), "received": len(frames),
                   "chosen": chosen.name if chosen else None, "candidates": [c.to_json() for c in candidates],
                   **counts, "keypoints_mean": float(np.mean(list(counts["keypoints"].values()))) if frames else 0.0,
-                  "notes": []}
+                  "notes": [], "reference": result_reference}
         products = {"registered": 0, "points": 0, "dense_points": 0, "mesh_vertices": 0, "mesh_faces": 0}
         if chosen is not None:
             model, arrays = models[chosen.name]
@@ -120,6 +123,29 @@ class ReconstructStage(Stage):
             candidates=result["candidates"], collinear=diagnose.collinearity(scene["cam_pos_body_m"]) < 0.02)
         timings["total_s"] = time.monotonic() - started
         return result
+
+    def _reference(self, ctx, folder, work, images, scene, cfg, candidates) -> str | None:
+        """The triangulation from the exact simulated poses, for the evaluation's track alignment.
+
+        Reuses the known-poses candidate when it has no pose errors; otherwise triangulates into
+        ``reference/`` (a fraction of a second: the matches are already in the database).
+        """
+        from ..reconstruct import sfm
+
+        exact = cfg.pose_position_error == 0 and cfg.pose_angle_error == 0
+        known = next((c for c in candidates if c.name == "known_poses" and c.status == "ok"), None)
+        if known is not None and exact:
+            return known.folder
+        try:
+            model = sfm.known_pose_model(work / "database.db", images, work / "reference", scene["R_cam_from_body"],
+                                         scene["cam_pos_body_m"], cfg.seed, -1, ctx.token)
+        except RuntimeError:
+            return None
+        if model.num_points3D() == 0:
+            return None
+        (folder / "reference").mkdir()
+        model.write(folder / "reference")
+        return "reference"
 
     def _surface(self, ctx: StageContext, folder: Path, work: Path, arrays: dict, images: Path, intr,
                  notes: list[str], timings: dict) -> dict:
