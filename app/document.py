@@ -148,19 +148,17 @@ class ProjectDocument:
 
     def undo(self) -> str:
         """Undo the last edit; returns its label ('' when nothing to undo)."""
-        if not self._undo:
-            return ""
-        project, label = self._undo.pop()
-        self._redo.append((self.project, label))
-        self.project = project
-        return label
+        return self._step(self._undo, self._redo)
 
     def redo(self) -> str:
         """Redo the last undone edit; returns its label."""
-        if not self._redo:
+        return self._step(self._redo, self._undo)
+
+    def _step(self, source: list, target: list) -> str:
+        if not source:
             return ""
-        project, label = self._redo.pop()
-        self._undo.append((self.project, label))
+        project, label = source.pop()
+        target.append((self.project, label))
         self.project = project
         return label
 

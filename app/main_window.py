@@ -109,6 +109,8 @@ class MainWindow(FileActions, QMainWindow):
             dock.setWidget(widget)
             self.addDockWidget(area, dock)
             setattr(self, f"{name}_dock", dock)
+        self.resizeDocks([self.params_dock], [360], Qt.Horizontal)
+        self.resizeDocks([self.jobs_dock], [200], Qt.Vertical)
         self.stale_label = QLabel("")
         self.statusBar().addPermanentWidget(self.stale_label, 1)
         self.scene_ready.connect(self._on_scene_ready, Qt.QueuedConnection)

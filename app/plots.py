@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from PySide6.QtWidgets import QTableWidget, QTableWidgetItem, QVBoxLayout, QWidget
-from PySide6.QtCore import Qt
 
 
 class PlotPane(QWidget):
@@ -42,8 +41,6 @@ class NumericItem(QTableWidgetItem):
         text = "" if value is None else (f"{value:.6g}" if isinstance(value, float) else str(value))
         super().__init__(text)
         self._value = value
-        if isinstance(value, (int, float)):
-            self.setTextAlignment(Qt.AlignRight | Qt.AlignVCenter)
 
     def __lt__(self, other) -> bool:
         a, b = self._value, getattr(other, "_value", other.text())

@@ -71,8 +71,18 @@ def stretch(image: np.ndarray, how: str, lo: float | None = None, hi: float | No
     return x
 
 
-def difference(cache, states: dict, k: int) -> tuple[np.ndarray, str] | None:
-    """Signed difference received - composed of frame ``k`` (int64), with the codec label; None if missing."""
+def settings(model) -> list[tuple[str, float | None]]:
+    """Codec settings of a project: the one sent first, then the rate-distortion ones."""
+    comp = model.compression
+    return [(comp.codec, comp.level)] + [(spec.codec, level) for spec in comp.rd for level in spec.levels]
+
+
+def difference(cache, states: dict, k: int, setting: tuple[str, float | None] | None = None):
+    """Signed difference decoded - composed of frame ``k`` (int64) on the pixels that were sent.
+
+    ``setting`` None: the frame as received (the stage's ``decoded.png``); otherwise that codec setting
+    is applied to the composed frame here (as the stage measured it). Returns ``(diff, label)`` or None.
+    """
     comp, compose = states.get("compress"), states.get("compose")
     if comp is None or comp.entry is None or compose is None or compose.entry is None:
         return None
@@ -80,11 +90,25 @@ def difference(cache, states: dict, k: int) -> tuple[np.ndarray, str] | None:
     ref_entry = item_entry(cache, compose.entry, frame_item(k))
     if sent_entry is None or ref_entry is None:
         return None
-    received, reference = read_png(sent_entry.file("decoded.png")), read_png(ref_entry.file("science.png"))
-    if received is None or reference is None:
+    reference = read_png(ref_entry.file("science.png"))
+    if reference is None:
         return None
-    result = comp.entry.result
-    return received.astype(np.int64) - reference.astype(np.int64), f"{result['codec']} @ {result['level']}"
+    window = sent_entry.result.get("crop")
+    x0, y0, x1, y1 = window or (0, 0, reference.shape[1], reference.shape[0])
+    if setting is None:
+        received = read_png(sent_entry.file("decoded.png"))
+        if received is None:
+            return None
+        result = comp.entry.result
+        diff = received.astype(np.int64) - reference.astype(np.int64)
+        return diff[y0:y1, x0:x1], f"{result['codec']} @ {result['level']} (received)"
+    from pipeline.compress.codecs import get_codec
+
+    codec_name, level = setting
+    sent = np.ascontiguousarray(reference[y0:y1, x0:x1])
+    codec = get_codec(codec_name)
+    decoded = codec.decode(codec.encode(sent, level), sent.shape, sent.dtype)
+    return decoded.astype(np.int64) - sent.astype(np.int64), f"{codec_name} @ {level}"
 
 
 def per_frame_metrics(cache, entry) -> list[dict]:
@@ -117,3 +141,13 @@ def format_axis(value):
     if isinstance(value, dict):
         return ", ".join(f"{k}={v}" for k, v in value.items())
     return str(value)
+
+
+def largest_error(cache, entry) -> int:
+    """Largest |error| [ADU] over every frame and codec setting of a compress entry (the fixed scale)."""
+    worst = int(entry.result.get("max_abs_error") or 0)
+    for item in entry.meta.get("items", {}):
+        e = item_entry(cache, entry, item)
+        if e is not None:
+            worst = max([worst] + [int(p.get("max_abs_error", 0)) for p in e.result.get("rd", [])])
+    return worst

@@ -27,9 +27,9 @@ def load_ply(path, scalars: tuple[str, ...]):
     """A PLY as pyvista mesh and the first of ``scalars`` it carries (None if none); None when absent."""
     if not path.is_file():
         return None
-    import pyvista as pv
+    from viewer.ply import ply_mesh
 
-    mesh = pv.read(str(path))
+    mesh = ply_mesh(path)
     name = next((s for s in scalars if s in mesh.point_data), None)
     return mesh, name
 
@@ -69,6 +69,7 @@ class ReconstructionTab(QWidget):
         self.view_choice.currentIndexChanged.connect(lambda _: self._draw())
         self._ctx = None
         self.filled = False
+        self.shown_scalar = None
 
     def update_results(self, ctx) -> None:
         """Show the evaluate/reconstruct results of the current parameters, or say why there are none."""
@@ -77,11 +78,6 @@ class ReconstructionTab(QWidget):
         rec = ctx.states.get("reconstruct") if ctx.states else None
         ev = ctx.states.get("evaluate") if ctx.states else None
         rows = []
-        if rec is not None and rec.entry is not None:
-            r = rec.entry.result or {}
-            rows += [[f"reconstruct.{k}", v] for k, v in r.items() if isinstance(v, (int, float, str))]
-            rows += [["diagnosis", d] for d in r.get("diagnoses", [])]
-            rows += [[f"time.{k} [s]", v] for k, v in (r.get("timings_s") or {}).items()]
         if ev is not None and ev.entry is not None:
             r = ev.entry.result or {}
             rows += [[k, v] for k, v in (r.get("metrics") or {}).items()]
@@ -93,6 +89,11 @@ class ReconstructionTab(QWidget):
             rows += [[f"cameras.{k}", v] for k, v in cams.items() if isinstance(v, (int, float))]
         else:
             fill_table(self.cameras, [], [])
+        if rec is not None and rec.entry is not None:
+            r = rec.entry.result or {}
+            rows += [[f"reconstruct.{k}", v] for k, v in r.items() if isinstance(v, (int, float, str))]
+            rows += [["diagnosis", d] for d in r.get("diagnoses", [])]
+            rows += [[f"time.{k} [s]", v] for k, v in (r.get("timings_s") or {}).items()]
         fill_table(self.metrics, ["quantity", "value"], rows)
         self.note.setText("; ".join(notes) if notes else "")
         self.filled = bool(rows)
@@ -117,10 +118,14 @@ class ReconstructionTab(QWidget):
             self._host_layout.addWidget(self.plotter.interactor)
         p = self.plotter
         p.clear()
+        self.shown_scalar = None if loaded is None else loaded[1]
         if loaded is None:
             p.add_text(f"{name} missing", font_size=10)
         else:
             mesh, scalar = loaded
+            truth = load_ply(ev.entry.file("truth_completeness.ply"), ()) if which == 0 else None
+            if truth is not None:  # the truth as a faint overlay behind the reconstruction
+                p.add_mesh(truth[0], color="#dddddd", opacity=0.15)
             kwargs = {"scalars": scalar, "cmap": "coolwarm" if scalar == "error_m" else "viridis",
                       "scalar_bar_args": {"title": f"{scalar} [m]" if scalar != "covered" else "covered"}} if scalar else {}
             if scalar == "error_m":

@@ -83,12 +83,24 @@ class CompressionTab(QWidget):
         self.table.setSortingEnabled(True)
         self.summary = QLabel("")
         self.summary.setWordWrap(True)
+        self.setting = QComboBox()
+        self.setting.setToolTip("codec setting whose difference image is shown (the sent one, or a "
+                                "rate-distortion setting applied to the composed frame)")
+        self.setting.currentIndexChanged.connect(lambda _: self._redraw())
+        self._settings: list = []
+        self._fixed = ("", 1)
+        self.shown_difference = None
+        self._ctx = None
         split = QSplitter(Qt.Vertical)
         split.addWidget(self.plot)
         split.addWidget(self.table)
         split.setSizes([600, 250])
+        top = QHBoxLayout()
+        top.addWidget(self.summary, 1)
+        top.addWidget(QLabel("difference of"))
+        top.addWidget(self.setting)
         layout = QVBoxLayout(self)
-        layout.addWidget(self.summary)
+        layout.addLayout(top)
         layout.addWidget(split, 1)
         self.filled = False
         self._entry_key = None
@@ -103,6 +115,15 @@ class CompressionTab(QWidget):
             fill_table(self.table, [], [])
             self.filled, self._entry_key = False, None
             return
+        self._ctx = ctx
+        choices = results.settings(ctx.project.model)
+        if choices != self._settings:
+            self._settings = choices
+            self.setting.blockSignals(True)
+            self.setting.clear()
+            self.setting.addItems([f"{c} @ {format(lv, 'g') if lv is not None else 'default'}" + (" (sent)" if i == 0 else "")
+                                   for i, (c, lv) in enumerate(choices)])
+            self.setting.blockSignals(False)
         r = state.entry.result
         psnr = "lossless" if r["psnr_db_mean"] is None else f"mean PSNR {r['psnr_db_mean']:.2f} dB"
         self.summary.setText(f"<b>{r['codec']} @ {r['level']}</b>: {r['frames']} frames, {r['bytes']:,} bytes "
@@ -116,20 +137,30 @@ class CompressionTab(QWidget):
             self._entry_key = state.entry.key
         self.filled = True
 
+    def _redraw(self) -> None:
+        state = self._ctx.states.get("compress") if self._ctx and self._ctx.states else None
+        if state is not None and state.entry is not None:
+            self._draw(self._ctx, state.entry)
+
     def _draw(self, ctx, entry) -> None:
         fig = self.plot.fresh_figure()
         r = entry.result
-        diff = results.difference(ctx.cache, ctx.states, ctx.frame)
+        index = self.setting.currentIndex()
+        diff = results.difference(ctx.cache, ctx.states, ctx.frame,
+                                  None if index <= 0 else self._settings[index])
         axes = fig.subplots(2, 2)
+        self.shown_difference = None if diff is None else diff[0]
         if diff is not None:
             d, label = diff
             absd = np.abs(d)
-            fixed = max(1, int(r["max_abs_error"]))
+            if self._fixed[0] != entry.key:
+                self._fixed = (entry.key, max(1, results.largest_error(ctx.cache, entry)))
+            fixed = self._fixed[1]
             own = max(1, int(absd.max()))
-            for ax, hi, title in ((axes[0, 0], fixed, f"|diff| fixed scale 0-{fixed} (all frames)"),
+            for ax, hi, title in ((axes[0, 0], fixed, f"|diff| fixed scale 0-{fixed} (all frames, all settings)"),
                                   (axes[0, 1], own, f"|diff| own scale 0-{own}")):
                 im = ax.imshow(absd, cmap="magma", vmin=0, vmax=hi)
-                ax.set_title(f"frame {ctx.frame}, {label}: {title}", fontsize=8)
+                ax.set_title(f"frame {ctx.frame}, {label}\n{title}", fontsize=8)
                 ax.axis("off")
                 fig.colorbar(im, ax=ax, fraction=0.046)
             nonzero = d[d != 0]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 
+import numpy as np
 import pytest
 
 pytest.importorskip("PySide6")
@@ -71,10 +72,19 @@ def test_run_fills_every_result_tab(qtbot, quick_copy, monkeypatch, tmp_path):
         save_shot(win, name, readme=name in ("tab_compression", "tab_reconstruction"))
     compression, recon, _, study = win.result_tabs[1:]
     assert compression.table.rowCount() == 20 and "png @ 6" in compression.summary.text()
+    assert compression.shown_difference is not None and not compression.shown_difference.any()  # lossless
+    win.tabs.setCurrentWidget(compression)
+    compression.setting.setCurrentText("jpeg @ 50")
+    assert np.count_nonzero(compression.shown_difference) > 0
+    save_shot(win, "tab_compression_jpeg", readme=True)
+    win.tabs.setCurrentWidget(recon)
     assert recon.metrics.rowCount() > 5 and recon.plotter is not None
     quantities = [recon.metrics.item(r, 0).text() for r in range(recon.metrics.rowCount())]
     assert any(q.startswith("accuracy") for q in quantities) and "reconstruct.chosen" in quantities
+    assert recon.shown_scalar == "error_m"
     recon.view_choice.setCurrentIndex(1)  # completeness view of the truth
+    assert recon.shown_scalar == "distance_m"
+    save_shot(win, "tab_reconstruction_completeness")
     assert study.table.rowCount() == 1
 
     out = tmp_path / "exported"
@@ -90,7 +100,7 @@ def test_cancel_a_running_render_within_two_seconds(qtbot, quick_copy, monkeypat
 
     def render_running():
         rows = [r for r in range(win.jobs.table.rowCount()) if win.jobs.table.item(r, 1).text() == "render"]
-        return rows and win.jobs.table.item(rows[0], 2).text() == "running"
+        return bool(rows) and win.jobs.table.item(rows[0], 2).text() == "running"
 
     qtbot.waitUntil(render_running, timeout=120000)
     time.sleep(1.0)  # the Blender workers are busy
