@@ -154,3 +154,20 @@ def test_quicklook_service_beside_qt_and_vtk(qtbot):
     plotter.close()
     assert alpha.sum() > 50 and rad.max() > 0
     assert before.shape == after.shape and not np.array_equal(before, after) and after[..., 2].max() > 0
+
+
+def test_study_tab_lists_one_row_per_run(qtbot, monkeypatch):
+    from pipeline.project.study import expand_study
+
+    win = open_window(qtbot, EXAMPLES / "thesis_study_small.sispo", wait_preview=False)
+    study = win.result_tabs[-1]
+    win.tabs.setCurrentWidget(study)
+    runs = expand_study(win.document.project)
+    assert len(runs) > 1 and study.table.rowCount() == len(runs)
+    headers = [study.table.horizontalHeaderItem(c).text() for c in range(study.table.columnCount())]
+    assert headers[0] == "run" and all(axis in headers for axis in runs[0].overrides)
+    assert [study.x_axis.itemText(i) for i in range(study.x_axis.count())] == list(runs[0].overrides)
+    assert f"{len(runs)} runs" in study.note.text() and not study.filled  # nothing run in this cache
+    study.table.sortItems(0)
+    assert study.table.item(0, 0).text() == runs[0].run_id
+    close_window(win, monkeypatch)

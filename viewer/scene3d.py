@@ -72,12 +72,13 @@ def sampled_frames(count: int, shown: int = 12) -> list[int]:
     return sorted({int(round(x)) for x in np.linspace(0, count - 1, min(count, shown))})
 
 
-def sun_arrow(arrays: dict, k: int, length: float):
-    """Arrow from the body centre towards the Sun (ICRF)."""
+def sun_arrow(arrays: dict, k: int, length: float, start: float = 0.0):
+    """Arrow towards the Sun (ICRF), from ``start`` metres off the body centre, ``length`` long."""
     import pyvista as pv
 
-    return pv.Arrow(start=(0.0, 0.0, 0.0), direction=np.asarray(arrays["sun_dir"][k], dtype=np.float64),
-                    scale=float(length), tip_length=0.15, shaft_radius=0.015, tip_radius=0.05)
+    direction = np.asarray(arrays["sun_dir"][k], dtype=np.float64)
+    return pv.Arrow(start=tuple(direction * start), direction=direction, scale=float(length), tip_length=0.12,
+                    shaft_radius=0.006, tip_radius=0.02)
 
 
 def body_axes(arrays: dict, k: int, length: float) -> list[tuple[object, str]]:

@@ -55,13 +55,19 @@ class SceneView(QWidget):
         radius = float(np.linalg.norm(vertices, axis=1).max())
         self._radius = radius
         self._actors["body"] = p.add_mesh(scene3d.truth_mesh(vertices, faces), color="#b9aa94", smooth_shading=False,
-                                          name="body", render=False)
-        p.add_mesh(scene3d.trajectory(arrays), color="#4fc3f7", line_width=2, name="trajectory", render=False)
+                                          ambient=0.12, name="body", render=False)
+        import pyvista as pv
+
+        p.remove_all_lights()  # lit by the Sun only: the terminator shows the illumination of the frame
+        self._sun_light = pv.Light(focal_point=(0.0, 0.0, 0.0), light_type="scene light")
+        p.add_light(self._sun_light)
+        p.add_mesh(scene3d.trajectory(arrays), color="#4fc3f7", line_width=2, name="trajectory", lighting=False,
+                   render=False)
         count = int(arrays["t_s"].size)
         sampled = scene3d.sampled_frames(count)
         short = 0.3 * float(np.linalg.norm(arrays["rel_r_m"], axis=1).min())
         p.add_mesh(scene3d.frusta(arrays, sampled, instrument, length=short), color="#78909c", line_width=1,
-                   name="frusta", render=False)
+                   name="frusta", lighting=False, render=False)
         reach = float(np.linalg.norm(arrays["rel_r_m"], axis=1).min())
         self._sun_length = max(3 * radius, 0.3 * reach)
         p.add_axes()
@@ -94,10 +100,13 @@ class SceneView(QWidget):
         a, p = self._arrays, self.plotter
         self._actors["body"].user_matrix = scene3d.body_matrix(a, k)
         p.add_mesh(scene3d.frusta(a, [k], self._instrument), color="#ffca28", line_width=3, name="current",
-                   reset_camera=False, render=False)
-        p.add_mesh(scene3d.sun_arrow(a, k, self._sun_length), color="#fff176", name="sun", reset_camera=False, render=False)
+                   lighting=False, reset_camera=False, render=False)
+        p.add_mesh(scene3d.sun_arrow(a, k, self._sun_length, start=1.3 * self._radius), color="#fff176", name="sun",
+                   lighting=False, reset_camera=False, render=False)
+        self._sun_light.position = tuple(np.asarray(a["sun_dir"][k], dtype=np.float64) * 1e3 * self._sun_length)
         for i, (line, colour) in enumerate(scene3d.body_axes(a, k, 1.8 * self._radius)):
-            p.add_mesh(line, color=colour, line_width=3, name=f"axis{i}", reset_camera=False, render=False)
+            p.add_mesh(line, color=colour, line_width=3, name=f"axis{i}", lighting=False,
+                       reset_camera=False, render=False)
         p.add_points(np.asarray(a["rel_r_m"][k:k + 1], dtype=np.float64), color="#ffca28", point_size=10,
                      render_points_as_spheres=False, name="camera", reset_camera=False, render=False)
         self.shown_frame = k
