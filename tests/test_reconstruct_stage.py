@@ -107,3 +107,38 @@ def test_diagnoses_name_the_hard_cases():
                        keypoints={}, candidates=[], collinear=False)
     assert filled == ["Body fills the frame in 39 of 120 frames: the limb is cut off, expect a flattened model."]
     assert collinearity(np.c_[np.linspace(0, 1, 10), np.zeros(10), np.zeros(10)]) < 1e-12
+
+
+def test_spatial_matching_priors_and_perturbed_known_poses(flyby, tmp_path):
+    """Spatial matching on the trajectory priors, the prior mapper, and known poses with a 5 m error model."""
+    import shutil
+
+    path, folder, _ = flyby
+    variant = tmp_path / "variant.sispo"
+    shutil.copy(path, variant)
+    replace_line(variant, "[reconstruction]", '[reconstruction]\nmatcher = "spatial"\npose_position_error = "5 m"')
+    replace_line(variant, 'mappers = ["incremental", "prior", "known_poses"]', 'mappers = ["prior", "known_poses"]')
+    outcome = run_batch(variant, cache_dir=folder / "cache", out_dir=tmp_path / "out")
+    assert outcome.status == "ok", outcome.runs[0].error
+    rec = _result(outcome, "reconstruct")
+    cands = {c["name"]: c for c in rec["candidates"]}
+    assert rec["verified_pairs"] > 20 and cands["known_poses"]["registered"] == 20
+    assert rec["reference"] == "reference"  # perturbed poses are not the exact reference
+    ev = _result(outcome, "evaluate")
+    known = ev["candidates"]["known_poses"]["cameras"]
+    # the camera-based alignment absorbs part of the random 5 m offsets; what is left is of that size
+    assert 0.5 < known["position_error_m_mean"] < 15.0
+
+
+def test_study_report_shows_reconstruction_against_data_volume(flyby, tmp_path):
+    import shutil
+
+    path, folder, _ = flyby
+    study = tmp_path / "study.sispo"
+    shutil.copy(path, study)
+    study.write_text(study.read_text() + '\n[study.axes]\ncompression = [{ codec = "png", level = 9 }, '
+                     '{ codec = "jpeg2000", level = 20 }]\n')
+    outcome = run_batch(study, cache_dir=folder / "cache", out_dir=tmp_path / "out")
+    assert outcome.status == "ok" and len(outcome.runs) == 2
+    html = (tmp_path / "out" / "report.html").read_text()
+    assert "Reconstruction against data volume" in html and "accuracy median [% R]" in html

@@ -73,14 +73,14 @@ class EvaluateStage(Stage):
             t0 = time.monotonic()
             arrays = dict(np.load(recon_dir / cand["folder"] / "model.npz"))
             ref = recon_dir / recon["reference"] if recon.get("reference") else None
-            s, A, T, info = self._align(arrays, scene, truth, recon_dir / cand["folder"], ref)
+            s, A, T, info, cam_sim = self._align(arrays, scene, truth, recon_dir / cand["folder"], ref)
             pts = align.apply(s, A, T, arrays["points"])
             signed = truth.signed(pts, exact_below=0.1 * radius)
             comp = metrics.nearest_point_distance(samples, pts)
             candidates[cand["name"]] = {
                 "metrics": metrics.scores(np.abs(signed), signed, comp, observed, radius, tau),
                 "alignment": _alignment_json(s, A, T, info),
-                "cameras": align.camera_errors(s, A, T, arrays["R"], arrays["centres"],
+                "cameras": align.camera_errors(*cam_sim, arrays["R"], arrays["centres"],
                                                scene["R_cam_from_body"][arrays["frames"]],
                                                scene["cam_pos_body_m"][arrays["frames"]]),
                 "seconds": time.monotonic() - t0}
@@ -116,7 +116,8 @@ class EvaluateStage(Stage):
     def _align(self, arrays, scene, truth, cand_dir: Path, ref_dir: Path | None):
         """The better of two similarities by the median point-to-truth distance (an evaluation may use
         the truth): from the camera orientations and centres, and through tracks shared with the exact-pose
-        triangulation (:mod:`pipeline.evaluate.tracks`). Under weak perspective the SfM cameras can be off
+        triangulation (:mod:`pipeline.evaluate.tracks`). Camera errors always use the camera-based one: a
+        structure-based similarity good to 1 % in scale moves cameras 20 km away by 200 m. Under weak perspective the SfM cameras can be off
         by hundreds of metres while the structure is accurate; the camera-based result is always reported.
         Sparse points are not ICP-refined: on a few hundred noisy points ICP drifted 0.6 deg and 200 m away
         from the exact alignment of the known-poses model; meshes are."""
@@ -138,7 +139,7 @@ class EvaluateStage(Stage):
                    for name, sim in options.items()}
         method = min(medians, key=medians.get)
         info.update(method=method, median_m_by_method=medians)
-        return (*options[method], info)
+        return (*options[method], info, options["cameras"])
 
     def _mesh(self, ctx, folder, mesh_file, transform, truth, truth_v, truth_f, samples, observed, radius, tau,
               distances, scene, frames) -> dict:
