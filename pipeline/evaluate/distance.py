@@ -16,7 +16,11 @@ CHUNK = 20_000
 
 
 def closest_on_triangles(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
-    """Closest points on triangles (a, b, c) to points p; all arrays (..., 3), broadcast together."""
+    """Closest points on triangles (a, b, c) to points p; all arrays (..., 3), broadcast together.
+
+    The region tests work on the scalar barycentric parameters (s, t) of ``a + s ab + t ac`` so only the
+    final point is formed in 3D (the 3-vector selects were most of the time of the evaluation).
+    """
     ab, ac, ap = b - a, c - a, p - a
     d1, d2 = np.einsum("...i,...i", ab, ap), np.einsum("...i,...i", ac, ap)
     bp = p - b
@@ -26,19 +30,26 @@ def closest_on_triangles(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndar
     va, vb, vc = d3 * d6 - d5 * d4, d5 * d2 - d1 * d6, d1 * d4 - d3 * d2
     tiny = 1e-300
     with np.errstate(invalid="ignore", divide="ignore"):
-        denom = 1.0 / np.where(np.abs(va + vb + vc) > tiny, va + vb + vc, tiny)
-        v, w = vb * denom, vc * denom
-        out = a + ab * v[..., None] + ac * w[..., None]  # interior of the face
-        t_bc = (d4 - d3) / np.where((d4 - d3) + (d5 - d6) != 0, (d4 - d3) + (d5 - d6), tiny)
-        out = np.where(((va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0))[..., None], b + (c - b) * t_bc[..., None], out)
-        t_ac = d2 / np.where(d2 - d6 != 0, d2 - d6, tiny)
-        out = np.where(((vb <= 0) & (d2 >= 0) & (d6 <= 0))[..., None], a + ac * t_ac[..., None], out)
-        out = np.where(((d6 >= 0) & (d5 <= d6))[..., None], c, out)
-        t_ab = d1 / np.where(d1 - d3 != 0, d1 - d3, tiny)
-        out = np.where(((vc <= 0) & (d1 >= 0) & (d3 <= 0))[..., None], a + ab * t_ab[..., None], out)
-        out = np.where(((d3 >= 0) & (d4 <= d3))[..., None], b, out)
-        out = np.where(((d1 <= 0) & (d2 <= 0))[..., None], a, out)
-    return out
+        total = va + vb + vc
+        denom = 1.0 / np.where(np.abs(total) > tiny, total, tiny)
+        s, t = vb * denom, vc * denom  # interior of the face
+        e = (d4 - d3) + (d5 - d6)
+        w = (d4 - d3) / np.where(e != 0, e, tiny)
+        m = (va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0)  # edge BC
+        s, t = np.where(m, 1.0 - w, s), np.where(m, w, t)
+        w = d2 / np.where(d2 - d6 != 0, d2 - d6, tiny)
+        m = (vb <= 0) & (d2 >= 0) & (d6 <= 0)  # edge AC
+        s, t = np.where(m, 0.0, s), np.where(m, w, t)
+        m = (d6 >= 0) & (d5 <= d6)  # vertex C
+        s, t = np.where(m, 0.0, s), np.where(m, 1.0, t)
+        w = d1 / np.where(d1 - d3 != 0, d1 - d3, tiny)
+        m = (vc <= 0) & (d1 >= 0) & (d3 <= 0)  # edge AB
+        s, t = np.where(m, w, s), np.where(m, 0.0, t)
+        m = (d3 >= 0) & (d4 <= d3)  # vertex B
+        s, t = np.where(m, 1.0, s), np.where(m, 0.0, t)
+        m = (d1 <= 0) & (d2 <= 0)  # vertex A
+        s, t = np.where(m, 0.0, s), np.where(m, 0.0, t)
+    return a + ab * s[..., None] + ac * t[..., None]
 
 
 class MeshDistance:
@@ -136,12 +147,18 @@ class MeshDistance:
         for start in range(0, n, CHUNK):
             sl = slice(start, min(n, start + CHUNK))
             pts = points[sl]
-            for idx, tree, r_max, k in self.groups:
-                d, q, f = self._group(pts, idx, tree, r_max, k)
-                better = d < best_d[sl]
-                best_d[sl][better] = d[better]
-                best_q[sl][better] = q[better]
-                best_f[sl][better] = f[better]
+            cur_d, cur_q, cur_f = best_d[sl], best_q[sl], best_f[sl]
+            for idx, tree, r_max, k in self.groups:  # smallest faces first
+                todo = np.arange(len(pts))
+                if np.isfinite(cur_d).any():  # skip points this class cannot improve (bound from one centroid)
+                    dc1 = tree.query(pts, k=1, workers=-1)[0]
+                    todo = np.nonzero(dc1 - r_max < cur_d)[0]
+                if not len(todo):
+                    continue
+                d, q, f = self._group(pts[todo], idx, tree, r_max, k)
+                better = d < cur_d[todo]
+                rows = todo[better]
+                cur_d[rows], cur_q[rows], cur_f[rows] = d[better], q[better], f[better]
 
     def signed(self, points: np.ndarray, exact_below: float = np.inf) -> np.ndarray:
         """Signed distance [m]: positive outside (along the closest face's normal), negative inside.
