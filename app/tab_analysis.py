@@ -138,6 +138,20 @@ class ReconstructionTab(QWidget):
         p.render()
 
 
+def candidate_speed_error(states: dict) -> list[tuple[str, float, float]]:
+    """(mapper, seconds, median accuracy [m]) of each reconstruction candidate that evaluate scored."""
+    rec, ev = states.get("reconstruct"), states.get("evaluate")
+    if rec is None or rec.entry is None or ev is None or ev.entry is None:
+        return []
+    scored = (ev.entry.result or {}).get("candidates") or {}
+    out = []
+    for cand in (rec.entry.result or {}).get("candidates", []):
+        metrics = (scored.get(cand.get("name")) or {}).get("metrics") or {}
+        if cand.get("seconds") is not None and metrics.get("accuracy_median_m") is not None:
+            out.append((cand["name"], float(cand["seconds"]), float(metrics["accuracy_median_m"])))
+    return out
+
+
 class PerformanceTab(QWidget):
     """Speed against error: codec settings (encode time vs PSNR), reconstruction candidates, stage times."""
 
@@ -176,15 +190,11 @@ class PerformanceTab(QWidget):
         ax_codec.set_title("codec settings: speed against error", fontsize=8)
         ax_codec.grid(alpha=0.3)
         rec = ctx.states.get("reconstruct") if ctx.states else None
-        if rec is not None and rec.entry is not None:
-            for cand in (rec.entry.result or {}).get("candidates", []):
-                nums = results.flat_numbers(cand)
-                t = next((v for k, v in nums.items() if "second" in k or k.endswith("_s")), None)
-                err = next((v for k, v in nums.items() if "error" in k or "accuracy" in k), None)
-                if t is not None and err is not None:
-                    ax_recon.scatter([t], [err], s=18)
-                    ax_recon.annotate(str(cand.get("name", cand.get("mapper", ""))), (t, err), fontsize=6)
-                    drawn += 1
+        for name, seconds, error in candidate_speed_error(ctx.states or {}):
+            ax_recon.scatter([seconds], [error], s=18)
+            ax_recon.annotate(name, (seconds, error), fontsize=6)
+            drawn += 1
+        ax_recon.set_ylabel("sparse accuracy, median [m]")
         ax_recon.set_title("reconstruction candidates: time against error" if rec is not None
                            else "reconstruction: not available in this version", fontsize=8)
         ax_recon.set_xlabel("time [s]")
@@ -200,6 +210,7 @@ class PerformanceTab(QWidget):
         self.note.setText("" if drawn else "No results yet: run the project (F5).")
         self.plot.draw()
         self.filled = drawn > 0
+        self.candidates_drawn = len(candidate_speed_error(ctx.states or {}))
 
 
 class StudyTab(QWidget):

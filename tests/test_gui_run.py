@@ -70,7 +70,8 @@ def test_run_fills_every_result_tab(qtbot, quick_copy, monkeypatch, tmp_path):
         win.tabs.setCurrentWidget(tab)
         qtbot.waitUntil(lambda tab=tab: tab.filled, timeout=20000)
         save_shot(win, name, readme=name in ("tab_compression", "tab_reconstruction"))
-    compression, recon, _, study = win.result_tabs[1:]
+    compression, recon, performance, study = win.result_tabs[1:]
+    assert performance.candidates_drawn >= 1  # reconstruction candidates: time against error
     assert compression.table.rowCount() == 20 and "png @ 6" in compression.summary.text()
     assert compression.shown_difference is not None and not compression.shown_difference.any()  # lossless
     win.tabs.setCurrentWidget(compression)
