@@ -9,16 +9,20 @@ from __future__ import annotations
 from .. import report as rep
 
 
-def _points(outcomes) -> dict[str, list[tuple[float, float, float, str]]]:
-    groups: dict[str, list[tuple[float, float, float, str]]] = {}
+def _scored(outcomes):
+    """(outcome, compress result, evaluation metrics) of the runs that were scored."""
     for o in outcomes:
         records = {r.name: r for r in o.records}
         comp, ev = records.get("compress"), records.get("evaluate")
         if comp is None or ev is None or comp.entry is None or ev.entry is None or not ev.entry.result.get("enabled"):
             continue
-        m = ev.entry.result["metrics"]
+        yield o, comp.entry.result, ev.entry.result["metrics"]
+
+
+def _points(outcomes) -> dict[str, list[tuple[float, float, float, str]]]:
+    groups: dict[str, list[tuple[float, float, float, str]]] = {}
+    for o, c, m in _scored(outcomes):
         others = ", ".join(f"{k}={v}" for k, v in o.run.overrides.items() if not k.startswith("compression"))
-        c = comp.entry.result
         groups.setdefault(others or "all", []).append(
             (c["bytes"], m["accuracy_median_pct_R"], 100.0 * m["completeness_observed"], f"{c['codec']}@{c['level']}"))
     return groups
@@ -48,13 +52,5 @@ def accuracy_volume_figure(outcomes) -> bytes | None:
 
 def study_rows(outcomes) -> list[list]:
     """Table rows: run, parameters, bytes sent, accuracy, completeness, F-score."""
-    rows = []
-    for o in outcomes:
-        records = {r.name: r for r in o.records}
-        comp, ev = records.get("compress"), records.get("evaluate")
-        if comp is None or ev is None or comp.entry is None or ev.entry is None or not ev.entry.result.get("enabled"):
-            continue
-        m = ev.entry.result["metrics"]
-        rows.append([o.run.run_id, o.run.label, f"{comp.entry.result['bytes']:,}", f"{m['accuracy_median_pct_R']:.3f}",
-                     f"{100 * m['completeness_observed']:.1f}", f"{m['fscore']:.3f}"])
-    return rows
+    return [[o.run.run_id, o.run.label, f"{c['bytes']:,}", f"{m['accuracy_median_pct_R']:.3f}",
+             f"{100 * m['completeness_observed']:.1f}", f"{m['fscore']:.3f}"] for o, c, m in _scored(outcomes)]
