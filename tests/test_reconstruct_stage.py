@@ -44,7 +44,7 @@ def test_all_frames_register_with_known_poses_and_sfm_gives_a_model(flyby):
     rec = _result(outcome, "reconstruct")
     cands = {c["name"]: c for c in rec["candidates"]}
     assert cands["known_poses"]["registered"] == 20 and cands["known_poses"]["points"] > 100
-    assert rec["chosen"] == "incremental" or cands["incremental"]["status"] != "ok"
+    assert rec["chosen"] in ("incremental", "prior")  # SfM, not the known poses, when SfM works
     assert rec["registered"] >= 10 and rec["points"] > 50
     assert 0 < cands["known_poses"]["reprojection_px"] < 2.0
     assert rec["mesh_faces"] > 1000 and rec["dense_points"] > 500

@@ -301,7 +301,7 @@ class Reconstruction(Section):
         "0 deg", description="'known_poses': sigma of the attitude error (per axis) added to the simulated poses.")
     dense: Literal["none", "sgbm", "colmap"] = Field(
         "sgbm", description="'sgbm': OpenCV semi-global matching on rectified pairs (CPU); 'colmap': PatchMatch (CUDA only).")
-    dense_baseline: quantity("angle", gt=0.0) = Field("5 deg", description="Target view-angle change of a stereo pair.")
+    dense_baseline: quantity("angle", gt=0.0) = Field("10 deg", description="Target view-angle change of a stereo pair.")
     dense_max_pairs: integer(ge=1, le=100_000) = Field(200, description="Stereo pairs at most (evenly spread).")
     mesh: Literal["none", "poisson"] = "poisson"
     poisson_depth: Optional[integer(ge=5, le=14)] = Field(

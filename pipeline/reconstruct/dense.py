@@ -1,7 +1,7 @@
 """CPU dense stereo: OpenCV semi-global matching on rectified frame pairs with the recovered poses.
 
 For each registered frame the partner is the later frame whose viewing direction (from the sparse
-cloud's centre) differs by closest to ``dense_baseline`` (~5 degrees). A narrow-angle camera looking at a
+cloud's centre) differs by closest to ``dense_baseline`` (10 degrees by default). A narrow-angle camera looking at a
 body far away sees disparities of hundreds of pixels and, after rectification, the body moved off the
 frame; so the rectified principal points are chosen per image to put the sparse cloud's centre in the
 middle of both rectified frames, which makes the disparity search range small and known from the sparse
