@@ -18,6 +18,8 @@ import numpy as np
 
 from .frames import Intrinsics
 
+MAX_FUSED = 400_000  # fused points at most: Poisson and normals cost grow with them, detail does not
+
 
 def choose_pairs(centres: np.ndarray, centre: np.ndarray, baseline_rad: float, max_pairs: int) -> list[tuple[int, int]]:
     """Index pairs (i, j), j > i in frame order, whose view directions differ by about ``baseline_rad``."""
@@ -182,6 +184,10 @@ def dense_cloud(model: dict, images: Path, intr: Intrinsics, cfg, token, progres
     if not clouds:
         return np.zeros((0, 3)), np.zeros((0, 3)), {"pairs": len(pairs), "skipped": skipped, "raw_points": 0}
     voxel = 1.5 * float(np.median(footprints))
-    points, view = fuse(clouds, views, voxel, min_support=2 if len(clouds) >= 3 else 1)
+    support = 2 if len(clouds) >= 3 else 1
+    points, view = fuse(clouds, views, voxel, support)
+    while len(points) > MAX_FUSED:  # a surface's point count falls as 1 / voxel^2
+        voxel *= 1.05 * math.sqrt(len(points) / MAX_FUSED)
+        points, view = fuse(clouds, views, voxel, support)
     return points, view, {"pairs": len(pairs), "skipped": skipped, "raw_points": raw, "fused_points": int(len(points)),
                           "voxel": voxel}
