@@ -142,3 +142,13 @@ def test_study_report_shows_reconstruction_against_data_volume(flyby, tmp_path):
     assert outcome.status == "ok" and len(outcome.runs) == 2
     html = (tmp_path / "out" / "report.html").read_text()
     assert "Reconstruction against data volume" in html and "accuracy median [% R]" in html
+
+
+def test_a_forced_rerun_reproduces_the_reconstruction(flyby, tmp_path):
+    """Seeded RANSAC and single-threaded mappers: the same inputs give the same model."""
+    path, folder, outcome = flyby
+    again = run_batch(path, cache_dir=folder / "cache", out_dir=tmp_path / "out", stages=["reconstruct"], force=True)
+    first, second = _result(outcome, "reconstruct"), _result(again, "reconstruct")
+    assert second["chosen"] == first["chosen"]
+    assert [(c["name"], c["registered"], c["points"]) for c in second["candidates"]] == \
+        [(c["name"], c["registered"], c["points"]) for c in first["candidates"]]

@@ -68,7 +68,12 @@ def diagnoses(*, frames_total: int, received: list[str], black: list[str], regis
     for c in failed:
         out.append(f"Mapper '{c['name']}' failed: {c['note']}")
     ok = {c["name"]: c for c in candidates if c["status"] == "ok"}
-    if "known_poses" in ok and not any(n in ok for n in ("incremental", "global", "prior")):
+    mirrored = [n for n, c in ok.items() if (c.get("extra") or {}).get("shading_correlation") is not None
+                and c["extra"]["shading_correlation"] < 0]
+    if mirrored:
+        out.append(f"Depth-reversed (mirror) model from {', '.join(mirrored)}: its shading disagrees with the Sun "
+                   "(the weak-perspective ambiguity of a narrow field of view); not used.")
+    if "known_poses" in ok and not any(n in ok and n not in mirrored for n in ("incremental", "global", "prior")):
         out.append("Structure-from-Motion failed but the known poses triangulate: the images carry the "
                    "information, the pose recovery is what failed.")
     if chosen is None:

@@ -10,9 +10,11 @@ Candidates (``reconstruction.mappers``):
 * ``known_poses`` — triangulation with the simulated poses (optionally perturbed): the upper bound,
   which separates "SfM failed" from "the images carry no information".
 
-The chosen candidate is picked by observable quality only (registered frames, then 3D points, then
-mean reprojection error), never by the truth; ``known_poses`` is chosen only when it is the sole
-mapper or every SfM candidate failed. All candidates are written and reported.
+The chosen candidate is picked by observable quality only, never by the truth: first whether its
+shading agrees with the Sun (:func:`shading_consistency`; a depth-reversed "mirror" model, the
+weak-perspective ambiguity of a narrow field of view, has its surface normals reflected and its shading
+anti-correlated with the Sun direction), then registered frames, 3D points and mean reprojection error; ``known_poses`` is chosen only when it is the sole
+mapper or no SfM candidate is usable (failed, or depth-reversed by the shading test). All candidates are written and reported.
 
 Narrow-angle cameras (focal length / image size > 10, common for fly-by imagers) are flagged as bogus
 by COLMAP's default checks, which silently drops every triangulation; the limits are raised here.
@@ -61,7 +63,8 @@ class Candidate:
     def quality_key(self) -> tuple:
         """Observable quality, larger is better (never uses the truth)."""
         err = self.reprojection_px if self.reprojection_px is not None else float("inf")
-        return (self.status == "ok", self.registered, self.points, -err)
+        shading = self.extra.get("shading_correlation")
+        return (self.status == "ok", shading is None or shading >= 0.0, self.registered, self.points, -err)
 
 
 @contextlib.contextmanager
@@ -136,6 +139,7 @@ def build_database(images: Path, db_path: Path, intr: Intrinsics, cfg, token, *,
     verification = pycolmap.TwoViewGeometryOptions()
     # A small body far away is nearly planar in depth: do not let a homography veto the essential matrix.
     verification.max_H_inlier_ratio = 1.0
+    verification.ransac.random_seed = cfg.seed  # -1 would seed from the clock: runs would differ
     matching = pycolmap.FeatureMatchingOptions()
     matching.num_threads = threads
     started = time.monotonic()
@@ -174,11 +178,13 @@ def database_counts(db_path: Path) -> dict:
 
 
 def _incremental_options(seed: int, threads: int, use_priors: bool = False):
+    """Incremental mapper options; one thread, so a run is reproducible (multi-threaded bundle
+    adjustment gave 169 vs 172 points and a different choice on two runs of the same inputs)."""
     import pycolmap
 
     opts = pycolmap.IncrementalPipelineOptions()
-    opts.random_seed = seed
-    opts.num_threads = threads
+    opts.random_seed = opts.mapper.random_seed = opts.triangulation.random_seed = seed
+    opts.num_threads = opts.mapper.num_threads = 1
     opts.ba_refine_focal_length = False
     opts.ba_refine_principal_point = False
     opts.ba_refine_extra_params = False
@@ -200,7 +206,7 @@ def _global_options(seed: int, threads: int):
 
     opts = pycolmap.GlobalPipelineOptions()
     opts.random_seed = opts.mapper.random_seed = seed
-    opts.num_threads = opts.mapper.num_threads = threads
+    opts.num_threads = opts.mapper.num_threads = 1  # reproducible runs (see _incremental_options)
     opts.min_model_size = 3
     ba = opts.mapper.bundle_adjustment
     ba.refine_focal_length = False
@@ -298,14 +304,69 @@ def run_mapper(name: str, db_path: Path, images: Path, work: Path, cfg, scene: d
     cand.track_length = float(best.compute_mean_track_length())
     if cand.models > 1:
         cand.note = f"{cand.models} separate models; the largest is kept"
+    cand.extra["shading_correlation"] = shading_consistency(best, images, scene)
+    if cand.extra["shading_correlation"] is not None and cand.extra["shading_correlation"] < 0:
+        cand.note = (cand.note + "; " if cand.note else "") + \
+            "shading disagrees with the Sun: likely depth-reversed (mirror) model"
     return cand, best
 
 
+def shading_consistency(rec, images: Path, scene: dict, min_samples: int = 50) -> float | None:
+    """Rank correlation between observed brightness and the cosine of incidence predicted by the model.
+
+    Uses only what a mission has: the model's points and camera rotations, the frames, and the Sun
+    direction in each camera frame from the attitude (``R_cam_from_icrf``, the star tracker's knowledge)
+    and the ephemeris (``sun_dir``). Normals are PCA normals of the sparse points. A correct model gives a
+    positive correlation (measured +0.16 to +0.66), a depth-reversed one a negative one (-0.49). None
+    with fewer than ``min_samples`` observations.
+    """
+    import cv2
+    from scipy.stats import spearmanr
+
+    from .surface import oriented_normals
+
+    ids = list(rec.points3D.keys())
+    if len(ids) < 12:
+        return None
+    xyz = np.array([rec.points3D[i].xyz for i in ids])
+    centres = {i: np.asarray(rec.image(i).projection_center()) for i in rec.reg_image_ids()}
+    view = np.array([np.mean([centres[el.image_id] - x for el in rec.points3D[pid].track.elements], axis=0)
+                     for pid, x in zip(ids, xyz)])
+    normals = oriented_normals(xyz, view, k=12)
+    frames, predicted, observed = {}, [], []
+    for n, pid in zip(normals, ids):
+        for el in rec.points3D[pid].track.elements:
+            image = rec.image(el.image_id)
+            k = frame_index(image.name)
+            if image.name not in frames:
+                frames[image.name] = cv2.imread(str(images / image.name), cv2.IMREAD_GRAYSCALE)
+            pixels = frames[image.name]
+            u, v = image.points2D[el.point2D_idx].xy
+            sun = scene["R_cam_from_icrf"][k] @ scene["sun_dir"][k]
+            predicted.append(float(image.cam_from_world().rotation.matrix() @ n @ sun))
+            observed.append(float(pixels[min(int(v), pixels.shape[0] - 1), min(int(u), pixels.shape[1] - 1)]))
+    if len(predicted) < min_samples:
+        return None
+    value = spearmanr(predicted, observed).correlation
+    return None if not np.isfinite(value) else float(value)
+
+
+def reversed_by_shading(cand: Candidate) -> bool:
+    """True when the candidate's shading is anti-correlated with the Sun (a likely mirror model)."""
+    value = cand.extra.get("shading_correlation")
+    return value is not None and value < 0.0
+
+
 def choose(candidates: list[Candidate]) -> Candidate | None:
-    """The candidate with the best observable quality; known poses only as a last resort or sole mapper."""
+    """The candidate with the best observable quality.
+
+    SfM candidates whose shading disagrees with the Sun count as failed; the known poses are chosen
+    only when they are the sole mapper or no SfM candidate is usable.
+    """
     ok = [c for c in candidates if c.status == "ok"]
-    sfm = [c for c in ok if c.name in SFM_MAPPERS]
-    pool = sfm or ok
+    sfm = [c for c in ok if c.name in SFM_MAPPERS and not reversed_by_shading(c)]
+    known = [c for c in ok if c.name == "known_poses"]
+    pool = sfm or known or ok
     return max(pool, key=Candidate.quality_key) if pool else None
 
 
