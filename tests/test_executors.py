@@ -239,18 +239,12 @@ def test_cancel_stops_cluster_tasks_and_their_blender_workers(baseline, cluster,
 def test_full_quick_on_cluster_is_identical_to_local(dask_executor, quick_copy, tmp_path):
     """quick.sispo as shipped (40 frames, every stage; reconstruct and evaluate run as one task each).
 
-    Reconstruction (multi-threaded COLMAP) is not reproducible run to run even on the local executor
-    (measured: 169 vs 172 sparse points, another mapper chosen, on two local runs of the same key), so its
-    and the evaluation's numbers are compared for presence only; every key and every other stage must match.
+    Every key and every stage summary must match, reconstruction included (seeded RANSAC, single-threaded
+    mappers; before that, multi-threaded bundle adjustment gave 169 vs 172 points on two local runs).
     """
     local = run_batch(quick_copy, cache_dir=tmp_path / "local-cache", out_dir=tmp_path / "local-out")
     assert local.status == "ok", local.runs[0].error
     remote = run_batch(quick_copy, cache_dir=tmp_path / "cache", out_dir=tmp_path / "out", executor=dask_executor)
     assert remote.status == "ok", remote.runs[0].error
     assert keys(remote) == keys(local)
-    nondeterministic = {"reconstruct", "evaluate"}
-    ours, theirs = summaries(remote)["main"], summaries(local)["main"]
-    assert {k: v for k, v in ours.items() if k not in nondeterministic} == \
-        {k: v for k, v in theirs.items() if k not in nondeterministic}
-    for stage in nondeterministic & set(theirs):
-        assert sorted(ours[stage]) == sorted(theirs[stage]), stage
+    assert summaries(remote)["main"] == summaries(local)["main"]
