@@ -141,7 +141,8 @@ class RenderStage(Stage):
                     finished.add(item)
                     commit(item, folders[item], {"seconds": float(parts[2]), "crop": spec.get("crop"),
                                                  "samples": spec["samples"], "zoom": spec.get("zoom"),
-                                                 "body_centre_px": spec.get("body_centre_px")})
+                                                 "body_centre_px": spec.get("body_centre_px"),
+                                                 "device": prep.get("device_used")})
                 elif parts[0] == "ERROR" and len(parts) >= 3:
                     errors[parts[1]] = parts[2]
                 elif parts[0] == "NOTE" and len(parts) >= 3 and parts[1] == "device":
@@ -183,7 +184,9 @@ class RenderStage(Stage):
             "seconds_per_frame_max": max(secs) if secs else 0.0,
             "rendered_area_fraction_mean": sum(area) / len(area) if area else 1.0,
             "denoised": bool(ctx.model.render.denoise),
-            "device": prep.get("device_used", "not reported"),
+            # from the items: on a cluster the chunks (and the device notes) ran in other processes
+            "device": next((e.result["device"] for e in items.values() if e.result.get("device")),
+                           prep.get("device_used", "not reported")),
             "note": ("quick-look engine (OpenGL): direct light only, no albedo texture; measured against Cycles "
                      "(tests/test_quicklook.py): silhouette IoU >= 0.99, mean error over lit pixels <= 5 %, "
                      "integrated flux <= 2 % for Lambert" if ctx.model.render.engine == "quicklook" else
