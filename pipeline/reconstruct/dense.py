@@ -59,7 +59,9 @@ def _rectify(intr: Intrinsics, Ri, ti, Rj, tj, points: np.ndarray):
     cy = (intr.height - 1) / 2.0 - float(np.median(v1))
     disp = (u1 + cx1) - (u2 + cx2)
     return {"R1": R1, "R2": R2, "f": f, "cx1": cx1, "cx2": cx2, "cy": cy, "baseline": baseline,
-            "disp_range": (float(np.percentile(disp, 1)), float(np.percentile(disp, 99)))}
+            # 5-95 %: a few sparse outliers along the line of sight (common with weak-perspective SfM
+            # cameras) would otherwise widen the search past SGBM's limits (measured: 1-99 % spanned 970 px)
+            "disp_range": (float(np.percentile(disp, 5)), float(np.percentile(disp, 95)))}
 
 
 def _opencv_k(intr: Intrinsics) -> np.ndarray:
@@ -90,7 +92,7 @@ def pair_points(left: np.ndarray, right: np.ndarray, intr: Intrinsics, Ri, ti, R
         return pair_points(right, left, intr, Rj, tj, Ri, ti, points, max_points)
     lo, hi = rect["disp_range"]
     span = hi - lo
-    margin = max(8.0, 0.25 * span)
+    margin = max(16.0, 0.5 * span)
     min_disp = int(math.floor(lo - margin))
     num_disp = int(16 * math.ceil((hi - lo + 2 * margin) / 16.0))
     if num_disp > min(512, intr.width // 2):
