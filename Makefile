@@ -10,7 +10,7 @@ STAMP  := $(VENV)/.installed
 DEMO_OUT ?= build/demo
 PYTEST_ARGS ?=
 
-.PHONY: demo test test-slow sysdeps venv bench bench-dask dist install-user clean-demo lint-imports
+.PHONY: bench-reconstruct demo test test-slow sysdeps venv bench bench-dask dist install-user clean-demo lint-imports
 
 sysdeps:
 	@bash packaging/sysdeps.sh
@@ -41,6 +41,9 @@ bench: $(STAMP)
 # local executor against Dask LocalCluster with 1 and 2 workers (table + build/bench/dask.json)
 bench-dask: $(STAMP)
 	$(PY) benchmarks/bench_dask.py
+
+bench-reconstruct: $(STAMP)
+	$(PY) benchmarks/bench_reconstruct.py
 
 # wheel + sdist in dist/ (the wheel is built from the sdist, so both are complete); docs/packaging.md
 dist: $(STAMP)
