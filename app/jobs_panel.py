@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 
 from PySide6.QtCore import QObject, Qt, Signal
-from PySide6.QtWidgets import (QHBoxLayout, QLabel, QPlainTextEdit, QProgressBar, QPushButton, QSpinBox, QSplitter,
+from PySide6.QtWidgets import (QHBoxLayout, QLabel, QLineEdit, QPlainTextEdit, QProgressBar, QPushButton, QSpinBox, QSplitter,
                                QTableWidget, QTableWidgetItem, QVBoxLayout, QWidget)
 
 from pipeline.jobs import CancelToken, Cancelled, Progress
@@ -48,6 +48,16 @@ class RunController(QObject):
         self._thread: threading.Thread | None = None
         self.token: CancelToken | None = None
         self.cancel_requested_at = 0.0
+        self.scheduler = ""  # empty: the local executor; else a Dask scheduler (tcp://HOST:PORT, local-cluster:N)
+
+    def _executor(self):
+        """A started executor for this run (None: local), closed by the caller."""
+        if not self.scheduler:
+            return None
+        from pipeline.executors import make_executor
+
+        self._send(self.log_line, f"executor: dask at {self.scheduler}")
+        return make_executor("dask", self.scheduler).open()
 
     @property
     def running(self) -> bool:
@@ -60,19 +70,24 @@ class RunController(QObject):
 
         def body(token, results) -> tuple[str, str]:
             status, error = "ok", ""
-            for label, project in runs:
-                records = results.setdefault(label, [])
-                self._send(self.log_line, f"run {label}: started")
-                try:
-                    run_graph(project, graph, cache, stages=stages, jobs=jobs, progress=self._progress(label),
-                              token=token, records=records)
-                    self._send(self.log_line, f"run {label}: ok")
-                except StageFailed as exc:
-                    status, error = "failed", str(exc)
-                    self._send(self.log_line, f"run {label}: {exc}")
-                    if exc.detail:
-                        self._send(self.log_line, exc.detail.rstrip())
-                token.check()
+            executor = self._executor()
+            try:
+                for label, project in runs:
+                    records = results.setdefault(label, [])
+                    self._send(self.log_line, f"run {label}: started")
+                    try:
+                        run_graph(project, graph, cache, stages=stages, jobs=jobs, progress=self._progress(label),
+                                  token=token, records=records, executor=executor)
+                        self._send(self.log_line, f"run {label}: ok")
+                    except StageFailed as exc:
+                        status, error = "failed", str(exc)
+                        self._send(self.log_line, f"run {label}: {exc}")
+                        if exc.detail:
+                            self._send(self.log_line, exc.detail.rstrip())
+                    token.check()
+            finally:
+                if executor is not None:
+                    executor.close()
             return status, error
 
         return self._launch(body)
@@ -82,8 +97,13 @@ class RunController(QObject):
         from pipeline.batch import run_batch
 
         def body(token, results) -> tuple[str, str]:
-            outcome = run_batch(path, out_dir=out_dir, cache_dir=cache.root, jobs=jobs,
-                                progress=self._progress("export"), token=token)
+            executor = self._executor()
+            try:
+                outcome = run_batch(path, out_dir=out_dir, cache_dir=cache.root, jobs=jobs,
+                                    progress=self._progress("export"), token=token, executor=executor)
+            finally:
+                if executor is not None:
+                    executor.close()
             for run in outcome.runs:
                 results[run.run.run_id] = run.records
             self._send(self.log_line, f"report: {Path(outcome.folder) / 'report.html'} ({outcome.status})")
@@ -173,9 +193,12 @@ class JobsPanel(QWidget):
         self.workers.setRange(1, max(1, os.cpu_count() or 1))
         self.workers.setValue(min(2, os.cpu_count() or 1))
         self.workers.setPrefix("workers ")
+        self.scheduler = QLineEdit()
+        self.scheduler.setPlaceholderText("local executor (or tcp://HOST:8786, local-cluster:N)")
+        self.scheduler.setToolTip("Empty: run here. A Dask scheduler address, or local-cluster:N to start N workers.")
         self.state = QLabel("idle")
         top = QHBoxLayout()
-        for w in (self.run_button, self.cancel_button, self.retry_button, self.workers):
+        for w in (self.run_button, self.cancel_button, self.retry_button, self.workers, self.scheduler):
             top.addWidget(w)
         top.addWidget(self.state, 1)
         self.table = QTableWidget(0, len(self.COLUMNS))
@@ -202,6 +225,7 @@ class JobsPanel(QWidget):
 
     def begin(self, launch) -> bool:
         """Clear the rows and start a run: ``launch(controller, jobs)`` calls one of the controller's starts."""
+        self.controller.scheduler = self.scheduler.text().strip()
         if not launch(self.controller, self.workers.value()):
             return False
         self.table.setRowCount(0)
