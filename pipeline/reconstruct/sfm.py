@@ -177,7 +177,7 @@ def database_counts(db_path: Path) -> dict:
         db.close()
 
 
-def _incremental_options(seed: int, threads: int, use_priors: bool = False):
+def _incremental_options(seed: int, use_priors: bool = False):
     """Incremental mapper options; one thread, so a run is reproducible (multi-threaded bundle
     adjustment gave 169 vs 172 points and a different choice on two runs of the same inputs)."""
     import pycolmap
@@ -201,7 +201,7 @@ def _incremental_options(seed: int, threads: int, use_priors: bool = False):
     return opts
 
 
-def _global_options(seed: int, threads: int):
+def _global_options(seed: int):
     import pycolmap
 
     opts = pycolmap.GlobalPipelineOptions()
@@ -235,7 +235,7 @@ def perturbed_poses(R_cam_from_body: np.ndarray, cam_pos_body_m: np.ndarray, pos
 
 
 def known_pose_model(db_path: Path, images: Path, out: Path, rotations: np.ndarray, centres: np.ndarray,
-                     seed: int, threads: int, token):
+                     seed: int, token):
     """Triangulate the database's matches with given poses (rotations body->camera, centres in m)."""
     import pycolmap
 
@@ -256,12 +256,12 @@ def known_pose_model(db_path: Path, images: Path, out: Path, rotations: np.ndarr
     out.mkdir(parents=True, exist_ok=True)
     with colmap_cancellation(token) as ct:
         return pycolmap.triangulate_points(rec, db_path, images, out, clear_points=True,
-                                           options=_incremental_options(seed, threads), refine_intrinsics=False,
+                                           options=_incremental_options(seed), refine_intrinsics=False,
                                            cancellation_token=ct)
 
 
-def run_mapper(name: str, db_path: Path, images: Path, work: Path, cfg, scene: dict, token,
-               threads: int = -1) -> tuple[Candidate, object]:
+def run_mapper(name: str, db_path: Path, images: Path, work: Path, cfg, scene: dict,
+               token) -> tuple[Candidate, object]:
     """Run one mapper; returns its candidate record and the largest model (or None)."""
     import pycolmap
 
@@ -275,14 +275,14 @@ def run_mapper(name: str, db_path: Path, images: Path, work: Path, cfg, scene: d
         if name == "known_poses":
             rot, pos = perturbed_poses(scene["R_cam_from_body"], scene["cam_pos_body_m"], cfg.pose_position_error,
                                        cfg.pose_angle_error, cfg.seed)
-            best = known_pose_model(db_path, images, out, rot, pos, cfg.seed, threads, token)
+            best = known_pose_model(db_path, images, out, rot, pos, cfg.seed, token)
             models = {0: best}
         elif name == "global":
-            models = pycolmap.global_mapping(db_path, images, out, _global_options(cfg.seed, threads))
+            models = pycolmap.global_mapping(db_path, images, out, _global_options(cfg.seed))
         else:
             with colmap_cancellation(token) as ct:
                 models = pycolmap.incremental_mapping(db_path, images, out,
-                                                      _incremental_options(cfg.seed, threads, name == "prior"),
+                                                      _incremental_options(cfg.seed, name == "prior"),
                                                       cancellation_token=ct)
         token.check()
         models = {k: m for k, m in (models or {}).items() if m.num_reg_images() > 0}

@@ -73,7 +73,7 @@ class ReconstructStage(Stage):
         priors = {name: scene["cam_pos_body_m"][int(name[1:])] for name in frames} \
             if ("prior" in cfg.mappers or cfg.matcher == "spatial") else None
         counts = sfm.build_database(images, work / "database.db", intr, cfg, ctx.token, priors=priors,
-                                    threads=max(1, ctx.jobs) if ctx.jobs > 1 else -1)
+                                    threads=ctx.jobs if ctx.jobs > 1 else -1)
         timings["features_s"], timings["matching_s"] = counts.pop("features_s"), counts.pop("matching_s")
         candidates, models = [], {}
         for name in cfg.mappers:
@@ -138,7 +138,7 @@ class ReconstructStage(Stage):
             return known.folder
         try:
             model = sfm.known_pose_model(work / "database.db", images, work / "reference", scene["R_cam_from_body"],
-                                         scene["cam_pos_body_m"], cfg.seed, -1, ctx.token)
+                                         scene["cam_pos_body_m"], cfg.seed, ctx.token)
         except RuntimeError:
             return None
         if model.num_points3D() == 0:
