@@ -1,8 +1,9 @@
-"""Cancel latency: from ``CancelToken.cancel()`` during a Cycles render to the end of the run.
+"""Cancel latency: from a cancel during a Cycles render to the end of the run (goal <= 2 s).
 
-The GUI's Cancel button and the batch mode's Ctrl-C both cancel this token; the goal is <= 2 s.
-Runs ``quick.sispo`` into a fresh cache several times, cancels once the render stage has started and
-its Blender workers are busy, and prints the latencies (table + JSON).
+Three paths, each into a fresh cache: ``CancelToken.cancel()`` in the process (what the GUI's Cancel
+button does), Ctrl-C (SIGINT) to ``sispo --batch`` (exit 130 expected), and a hung external process
+killed by ``run_process``'s timeout. Prints the latencies (table + JSON). The tests check that each
+path ends in the right state; the time it takes is measured here, not asserted there.
 
 Usage: ``python benchmarks/bench_cancel.py [--repeat 3] [--out build/bench/cancel.json]``
 """
@@ -11,7 +12,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import signal
 import statistics
+import subprocess
 import sys
 import tempfile
 import threading
@@ -23,7 +27,7 @@ sys.path.insert(0, str(ROOT))
 
 from pipeline.batch import run_batch  # noqa: E402
 from pipeline.fsutil import atomic_write_text  # noqa: E402
-from pipeline.jobs import CancelToken, Progress  # noqa: E402
+from pipeline.jobs import CancelToken, Progress, run_process  # noqa: E402
 
 EXAMPLE = ROOT / "resources" / "examples" / "quick.sispo"
 
@@ -44,7 +48,31 @@ def one_cancel(busy_s: float = 1.0) -> dict:
         token.cancel("benchmark")
         worker.join()
         latency = time.monotonic() - started
-    return {"latency_s": latency, "status": outcome["result"].status if "result" in outcome else "raised"}
+    return {"path": "token", "latency_s": latency,
+            "status": outcome["result"].status if "result" in outcome else "raised"}
+
+
+def one_sigint(busy_s: float = 1.0) -> dict:
+    """Latency [s] from SIGINT to the exit of ``sispo --batch`` once the first frame is in the cache."""
+    with tempfile.TemporaryDirectory() as tmp:
+        cache = Path(tmp) / "cache"
+        proc = subprocess.Popen([sys.executable, "-m", "app.cli", "--batch", str(EXAMPLE), "--out", str(Path(tmp) / "out"),
+                                 "--cache", str(cache), "-q"], cwd=ROOT, env=dict(os.environ),
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        deadline = time.monotonic() + 300
+        while time.monotonic() < deadline and not list(cache.glob("objects/*/*/frame.exr")):
+            time.sleep(0.05)
+        time.sleep(busy_s)
+        started = time.monotonic()
+        proc.send_signal(signal.SIGINT)
+        code = proc.wait(timeout=60)
+        return {"path": "sigint", "latency_s": time.monotonic() - started, "status": f"exit {code}"}
+
+
+def one_timeout(timeout_s: float = 0.5) -> dict:
+    """Seconds past ``timeout_s`` until ``run_process`` has killed a hung process group."""
+    res = run_process([sys.executable, "-c", "import time; time.sleep(60)"], timeout_s=timeout_s)
+    return {"path": "timeout", "latency_s": res.seconds - timeout_s, "status": "timed out" if res.timed_out else "?"}
 
 
 def main(argv=None) -> int:
@@ -52,12 +80,13 @@ def main(argv=None) -> int:
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--out", default=str(ROOT / "build" / "bench" / "cancel.json"))
     args = parser.parse_args(argv)
-    rows = [one_cancel() for _ in range(args.repeat)]
-    lat = [r["latency_s"] for r in rows]
-    print(f"{'run':>4} {'status':>10} {'latency [s]':>12}")
-    for i, r in enumerate(rows):
-        print(f"{i:>4} {r['status']:>10} {r['latency_s']:12.3f}")
-    print(f"median {statistics.median(lat):.3f} s, max {max(lat):.3f} s (goal <= 2 s)")
+    rows = [run() for _ in range(args.repeat) for run in (one_cancel, one_sigint, one_timeout)]
+    print(f"{'path':>8} {'status':>10} {'latency [s]':>12}")
+    for r in rows:
+        print(f"{r['path']:>8} {r['status']:>10} {r['latency_s']:12.3f}")
+    for path in ("token", "sigint", "timeout"):
+        lat = [r["latency_s"] for r in rows if r["path"] == path]
+        print(f"{path}: median {statistics.median(lat):.3f} s, max {max(lat):.3f} s (goal <= 2 s)")
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     atomic_write_text(args.out, json.dumps({"goal_s": 2.0, "runs": rows}, indent=1))
     return 0

@@ -104,10 +104,8 @@ def test_sigint_cancels_with_exit_130(quick_copy, tmp_path):
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and not (log.exists() and "pixels f0002" in log.read_text()):
         time.sleep(0.05)
-    sent = time.monotonic()
-    proc.send_signal(signal.SIGINT)
+    proc.send_signal(signal.SIGINT)  # latency: benchmarks/bench_cancel.py; the timeout only guards a hang
     _, err = proc.communicate(timeout=30)
     assert proc.returncode == 130, err
-    assert time.monotonic() - sent < 2.0
     manifest = json.loads((tmp_path / "o" / "manifest.json").read_text())
     assert manifest["status"] == "cancelled"

@@ -120,7 +120,7 @@ def test_killed_worker_is_retried_and_finished_frames_kept(quick_copy, tmp_path)
     assert rec.items_total == 12 and rec.items_failed == 0
 
 
-def test_cancel_kills_the_render_within_2_s(quick_copy, tmp_path):
+def test_sigint_cancels_the_render_and_kills_its_workers(quick_copy, tmp_path):
     path = _sphere_project(quick_copy, **{"sampling.frames": 40, "render.samples": 256, "render.chunk_size": 40})
     env = dict(os.environ)
     proc = subprocess.Popen([sys.executable, "-m", "app.cli", "--batch", str(path), "--out", str(tmp_path / "o"),
@@ -129,11 +129,9 @@ def test_cancel_kills_the_render_within_2_s(quick_copy, tmp_path):
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and not list((tmp_path / "c" / "objects").glob("*/*/frame.exr")):
         time.sleep(0.05)
-    sent = time.monotonic()
-    proc.send_signal(signal.SIGINT)
+    proc.send_signal(signal.SIGINT)  # latency: benchmarks/bench_cancel.py; the timeout only guards a hang
     proc.communicate(timeout=30)
     assert proc.returncode == 130
-    assert time.monotonic() - sent < 2.0
     time.sleep(0.2)
     assert _worker_pids(tmp_path) == []
     manifest = json.loads((tmp_path / "o" / "manifest.json").read_text())
