@@ -25,7 +25,7 @@ class EvaluateStage(Stage):
 
     name = "evaluate"
     title = "Evaluation against the truth"
-    STAGE_VERSION = 2
+    STAGE_VERSION = 3
     depends_on = ("scene", "reconstruct")
 
     def params(self, model) -> dict:
@@ -64,7 +64,7 @@ class EvaluateStage(Stage):
                                              cfg.visibility_raster)
         timings = {"truth_s": time.monotonic() - started}
         recon_dir = ctx.upstream["reconstruct"].path
-        candidates, transforms, distances = {}, {}, {}
+        candidates, transforms, distances, sparse_signed = {}, {}, {}, {}
         for cand in recon["candidates"]:
             if cand["status"] != "ok":
                 continue
@@ -73,7 +73,7 @@ class EvaluateStage(Stage):
             t0 = time.monotonic()
             arrays = dict(np.load(recon_dir / cand["folder"] / "model.npz"))
             ref = recon_dir / recon["reference"] if recon.get("reference") else None
-            s, A, T, info, cam_sim = self._align(arrays, scene, truth, recon_dir / cand["folder"], ref)
+            s, A, T, info, cam_sim = self._align(arrays, scene, truth, recon_dir / cand["folder"], ref, radius)
             pts = align.apply(s, A, T, arrays["points"])
             signed = truth.signed(pts, exact_below=0.1 * radius)
             comp = metrics.nearest_point_distance(samples, pts)
@@ -85,6 +85,7 @@ class EvaluateStage(Stage):
                                                scene["cam_pos_body_m"][arrays["frames"]]),
                 "seconds": time.monotonic() - t0}
             transforms[cand["name"]], distances[f"{cand['name']} (sparse)"] = (s, A, T), np.abs(signed)
+            sparse_signed[cand["name"]] = (pts, signed)
         chosen = recon["chosen"]
         notes = [f"Model '{name}' is depth-reversed (a mirror image of the body; track residual "
                  f"{c['alignment']['tracks']['residual_median_m']:.1f} m, mirrored "
@@ -103,9 +104,8 @@ class EvaluateStage(Stage):
                                      observed, radius, tau, distances, scene, frames))
             result["metrics"] = result["mesh"]
         else:
-            arrays = dict(np.load(recon_dir / "model.npz"))
-            pts = align.apply(*transforms[chosen], arrays["points"])
-            self._write_overlays(ctx, folder, pts, None, truth.signed(pts), truth_v, truth_f, samples, observed,
+            pts, signed = sparse_signed[chosen]  # model.npz is a copy of the chosen candidate's
+            self._write_overlays(ctx, folder, pts, None, signed, truth_v, truth_f, samples, observed,
                                  metrics.nearest_point_distance(truth_v, pts), tau, scene, frames)
             result["metrics"] = result["sparse"]
         timings["mesh_s"] = time.monotonic() - t0
@@ -113,7 +113,7 @@ class EvaluateStage(Stage):
         result["timings_s"] = {**timings, "total_s": time.monotonic() - started}
         return result
 
-    def _align(self, arrays, scene, truth, cand_dir: Path, ref_dir: Path | None):
+    def _align(self, arrays, scene, truth, cand_dir: Path, ref_dir: Path | None, radius: float):
         """The better of two similarities by the median point-to-truth distance (an evaluation may use
         the truth): from the camera orientations and centres, and through tracks shared with the exact-pose
         triangulation (:mod:`pipeline.evaluate.tracks`). Camera errors always use the camera-based one: a
@@ -135,7 +135,8 @@ class EvaluateStage(Stage):
             if tracks is not None:
                 options["tracks"] = (tracks.pop("s"), tracks.pop("A"), tracks.pop("T"))
                 info["tracks"] = tracks
-        medians = {name: float(np.median(truth.query(align.apply(*sim, arrays["points"]), exact_below=1e3)[0]))
+        # beyond 0.1 R a distance may be up to one truth edge long: enough to rank alignments that far off
+        medians = {name: float(np.median(truth.query(align.apply(*sim, arrays["points"]), exact_below=0.1 * radius)[0]))
                    for name, sim in options.items()}
         method = min(medians, key=medians.get)
         info.update(method=method, median_m_by_method=medians)
