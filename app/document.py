@@ -18,7 +18,7 @@ from typing import Any
 
 from pipeline.fsutil import atomic_write_text
 from pipeline.project import ProjectError, load_project
-from pipeline.project.io import parse_text, project_from_raw, set_path
+from pipeline.project.io import parse_text, project_from_raw
 
 DELETE = object()  # edit value meaning "leave the field out (use the default)"
 RECOVERY_HEADER = "# sispo-recovery-of: "
@@ -47,16 +47,6 @@ def pending_recovery(path: Path | None) -> Path | None:
     if path and Path(path).is_file() and Path(path).stat().st_mtime > rec.stat().st_mtime:
         return None
     return rec
-
-
-def _delete_path(raw: dict, dotted: str) -> None:
-    *parents, leaf = dotted.split(".")
-    node = raw
-    for part in parents:
-        node = node.get(part)
-        if not isinstance(node, dict):
-            return
-    node.pop(leaf, None)
 
 
 class ProjectDocument:
@@ -127,19 +117,12 @@ class ProjectDocument:
         ProjectError
             When the result does not validate; the document is unchanged.
         """
-        raw = copy.deepcopy(self.project.raw)
-        changed = []
-        for dotted, value in changes.items():
-            before = self.value(dotted, DELETE)
-            if value is DELETE:
-                _delete_path(raw, dotted)
-            else:
-                set_path(raw, dotted, value)
-            if before is DELETE or value is DELETE or before != value:
-                changed.append(dotted)
+        changed = [dotted for dotted, value in changes.items()
+                   if (before := self.value(dotted, DELETE)) is DELETE or value is DELETE or before != value]
         if not changed:
             return []
-        project = project_from_raw(raw, self.project.path or self.path)
+        project = self.project.edited({k: changes[k] for k in changed}, delete=DELETE,  # keeps comments
+                                      path=self.project.path or self.path)
         self._undo.append((self.project, label or ", ".join(changed)))
         self._redo.clear()
         self.project = project

@@ -8,6 +8,9 @@ from app.document import DELETE, ProjectDocument, pending_recovery, recovery_fil
 from app.schema_fields import convert_quantity, describe_section, format_value, parse_value, split_quantity
 from pipeline.project import ProjectError
 from pipeline.project.schema import SECTIONS, ProjectModel
+from pipeline.resources import resource_dir
+
+ROOT_EXAMPLES = resource_dir("examples")
 
 
 def test_every_schema_field_gets_an_editor_kind():
@@ -64,3 +67,21 @@ def test_recovery_file_is_separate_and_restores(quick_copy, tmp_path, monkeypatc
     assert restored.project.model.sampling.frames == 12 and restored.dirty and restored.path == quick_copy
     restored.save()
     assert not rec.exists() and ProjectDocument.open(quick_copy).project.model.sampling.frames == 12
+
+
+def test_edits_keep_the_file_comments(tmp_path):
+    path = tmp_path / "d.sispo"
+    path.write_text((ROOT_EXAMPLES / "didymos_flyby.sispo").read_text())
+    doc = ProjectDocument.open(path)
+    doc.edit({"encounter.distance": "60 km"})
+    doc.edit({"render.max_bounces": DELETE})
+    doc.edit({"evaluation.sample_points": 1000})
+    doc.save()
+    text = path.read_text()
+    assert text.startswith("# SISPO Studio project: the thesis scenario")
+    assert "# 8-bit full scale = 510 e-" in text  # an untouched field keeps its inline comment
+    assert 'distance = "60 km"' in text and "max_bounces" not in text and "sample_points = 1000" in text
+    again = ProjectDocument.open(path)
+    assert again.value("encounter.distance") == "60 km" and again.value("evaluation.sample_points") == 1000
+    doc.undo()
+    assert "sample_points" not in doc.project.to_toml() and "# 8-bit full scale" in doc.project.to_toml()

@@ -115,11 +115,26 @@ class Project:
         A change whose value is a table and whose target is a section is merged
         into that section.
         """
+        return self.edited(changes)
+
+    def edited(self, changes: dict[str, Any], delete: object = None, path: Path | None = None) -> "Project":
+        """A new validated project with dotted-path changes; values that are ``delete`` remove a field.
+
+        When this project came from text (and needed no migration) the text is edited in place with
+        ``tomlkit``, so comments and layout survive; fields not changed keep their inline comments.
+        """
         raw = copy.deepcopy(self.raw)
         for dotted, value in changes.items():
-            set_path(raw, dotted, value)
-        project = project_from_raw(raw, self.path)
+            if delete is not None and value is delete:
+                delete_path(raw, dotted)
+            else:
+                set_path(raw, dotted, value)
+        project = project_from_raw(raw, path or self.path)
         project.text = None
+        if self.text is not None and not self.migrations:
+            text = edit_text(self.text, changes, delete)
+            if parse_text(text) == project.raw:  # the text edit must mean exactly the mapping edit
+                project.text = text
         return project
 
     def to_toml(self) -> str:
@@ -155,6 +170,30 @@ def set_path(raw: dict, dotted: str, value: Any) -> None:
         node[leaf] = {**node[leaf], **copy.deepcopy(value)}
     else:
         node[leaf] = copy.deepcopy(value)
+
+
+def delete_path(raw, dotted: str) -> None:
+    """Remove ``raw[a][b][c]`` for ``dotted = "a.b.c"`` (nothing when absent)."""
+    *parents, leaf = dotted.split(".")
+    node = raw
+    for part in parents:
+        node = node.get(part)
+        if not isinstance(node, dict):
+            return
+    node.pop(leaf, None)
+
+
+def edit_text(text: str, changes: dict[str, Any], delete: object = None) -> str:
+    """Project text with dotted-path changes applied by ``tomlkit`` (comments and layout kept)."""
+    import tomlkit
+
+    doc = tomlkit.parse(text)
+    for dotted, value in changes.items():
+        if delete is not None and value is delete:
+            delete_path(doc, dotted)
+        else:
+            set_path(doc, dotted, value)
+    return tomlkit.dumps(doc)
 
 
 def project_from_raw(raw: dict, path: Path | None = None) -> Project:
