@@ -286,6 +286,8 @@ class Reconstruction(Section):
     enabled: bool = True
     contrast: Literal["stretch", "clahe", "none"] = Field(
         "stretch", description="Monotonic contrast stretch of each frame before feature extraction.")
+    body_mask: bool = Field(True, description="Keep only the body (largest bright region) in the frames given to "
+                            "SIFT and dense stereo: stars and sky noise are set to 0.")
     max_features: integer(ge=64, le=1_000_000) = Field(8192, description="SIFT features per frame at most.")
     peak_threshold: number(gt=0, le=1) = Field(0.002, description="SIFT peak threshold (on the stretched frame).")
     matcher: Literal["sequential", "exhaustive", "spatial"] = "sequential"

@@ -22,11 +22,16 @@ def sift_count(image: np.ndarray, max_features: int) -> int:
 
 
 def feature_loss(reference: dict[str, Path], received: dict[str, Path], mode: str, max_features: int,
-                 samples: int = 5) -> dict | None:
-    """Mean SIFT keypoints on a few lossless and received frames (same stretch); None without pairs."""
+                 samples: int = 5, mask_body: bool = True) -> dict | None:
+    """Mean SIFT keypoints on a few lossless and received frames, each prepared as the stage prepares
+    the frames it reconstructs from (body mask, stretch); None without pairs. Without the mask, sky
+    noise that a lossy codec smooths away would read as features lost."""
     import cv2
 
-    from .frames import stretch
+    from .frames import prepare_frame
+
+    def count(path: Path) -> int:
+        return sift_count(prepare_frame(cv2.imread(str(path), cv2.IMREAD_UNCHANGED), mode, mask_body)[0], max_features)
 
     names = [n for n in sorted(received) if n in reference]
     if not names:
@@ -34,8 +39,8 @@ def feature_loss(reference: dict[str, Path], received: dict[str, Path], mode: st
     pick = [names[i] for i in sorted(set(np.linspace(0, len(names) - 1, min(samples, len(names))).round().astype(int)))]
     before, after = [], []
     for name in pick:
-        before.append(sift_count(stretch(cv2.imread(str(reference[name]), cv2.IMREAD_UNCHANGED), mode), max_features))
-        after.append(sift_count(stretch(cv2.imread(str(received[name]), cv2.IMREAD_UNCHANGED), mode), max_features))
+        before.append(count(reference[name]))
+        after.append(count(received[name]))
     return {"frames": pick, "lossless_mean": float(np.mean(before)), "received_mean": float(np.mean(after))}
 
 

@@ -56,46 +56,102 @@ def received_frames(compress_entry, cache) -> dict[str, Path]:
     return out
 
 
-def stretch(image: np.ndarray, mode: str) -> np.ndarray:
-    """8-bit frame for SIFT: a monotonic contrast stretch of the received values.
+def body_mask(image: np.ndarray, grow_px: int = 4) -> np.ndarray:
+    """Boolean mask of the body in a frame: its largest bright region, holes filled, grown by ``grow_px``.
 
-    ``stretch`` maps the 1st..99.5th percentile of the non-zero pixels to 0..255 (the body of a dark
-    asteroid often spans a few tens of ADU, below SIFT's peak threshold); ``clahe`` applies OpenCV's
-    contrast-limited adaptive histogram equalisation; ``none`` only rescales 16-bit data to 8 bits.
-    An all-black frame stays black.
+    The sky's level and noise come from a sigma-clipped median and MAD of the frame; pixels 8 sigmas
+    above that level are bright. Stars, hot pixels and sky noise form small separate regions and are
+    left out; shadows inside the outline (craters) stay in. When that level is not dark (above 10 % of
+    the brightest pixel) the body covers most of the frame and the whole frame is kept. An all-black
+    frame gives an empty mask.
     """
     import cv2
 
     img = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
-    values = img[img > 0]
+    top = float(img.max())
+    if top <= 0:
+        return np.zeros(img.shape, bool)
+    level, sigma = _clipped_level(img)
+    if level > 0.1 * top:
+        return np.ones(img.shape, bool)
+    bright = (img > level + 8.0 * sigma).astype(np.uint8)
+    bright = cv2.morphologyEx(bright, cv2.MORPH_CLOSE, np.ones((5, 5), np.uint8))
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(bright, connectivity=8)
+    if count < 2:
+        return np.zeros(img.shape, bool)
+    body = (labels == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))).astype(np.uint8)
+    flood = np.pad(body, 1)  # a zero border: the sky is one region reachable from the corner
+    cv2.floodFill(flood, np.zeros((flood.shape[0] + 2, flood.shape[1] + 2), np.uint8), (0, 0), 2)
+    body = (flood != 2)[1:-1, 1:-1].astype(np.uint8)  # body plus the holes the flood did not reach
+    if grow_px > 0:
+        body = cv2.dilate(body, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * grow_px + 1, 2 * grow_px + 1)))
+    return body.astype(bool)
+
+
+def _clipped_level(img: np.ndarray, rounds: int = 5) -> tuple[float, float]:
+    """Median and MAD-sigma of the frame, clipped at 3 sigma above the median ``rounds`` times."""
+    vals = img.ravel()[:: max(1, img.size // 200_000)].astype(np.float64)
+    level, sigma = float(np.median(vals)), float("inf")
+    for _ in range(rounds):
+        sel = vals[vals <= level + 3.0 * sigma] if np.isfinite(sigma) else vals
+        level = float(np.median(sel))
+        sigma = max(1.4826 * float(np.median(np.abs(sel - level))), 0.5)
+    return level, sigma
+
+
+def stretch(image: np.ndarray, mode: str = "stretch", mask: np.ndarray | None = None) -> np.ndarray:
+    """8-bit frame for SIFT: a monotonic contrast stretch of the received values.
+
+    ``stretch`` maps the 1st..99.5th percentile of the non-zero pixels (of the pixels in ``mask`` when
+    given) to 0..255 (the body of a dark asteroid often spans a few tens of ADU, below SIFT's peak
+    threshold); ``clahe`` applies OpenCV's contrast-limited adaptive histogram equalisation; ``none``
+    only rescales 16-bit data to 8 bits. Pixels outside ``mask`` become 0. An all-black frame stays black.
+    """
+    import cv2
+
+    img = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+    keep = img > 0 if mask is None else mask & (img > 0)
+    values = img[keep]
     if values.size == 0:
         return np.zeros(img.shape, np.uint8)
     if mode == "none":
         scale = 255.0 / (65535.0 if img.dtype == np.uint16 else 255.0)
-        return np.clip(img * scale + 0.5, 0, 255).astype(np.uint8)
-    lo, hi = np.percentile(values, [1.0, 99.5])
-    hi = max(hi, lo + 1.0)
-    out = np.clip((img.astype(np.float64) - lo) * (255.0 / (hi - lo)), 0, 255).astype(np.uint8)
-    if mode == "clahe":
-        out = cv2.createCLAHE(clipLimit=3.0, tileGridSize=(8, 8)).apply(out)
+        out = np.clip(img * scale + 0.5, 0, 255).astype(np.uint8)
+    else:
+        lo, hi = np.percentile(values, [1.0, 99.5])
+        hi = max(hi, lo + 1.0)
+        out = np.clip((img.astype(np.float64) - lo) * (255.0 / (hi - lo)), 0, 255).astype(np.uint8)
+        if mode == "clahe":
+            out = cv2.createCLAHE(clipLimit=3.0, tileGridSize=(8, 8)).apply(out)
+    if mask is not None:
+        out[~mask] = 0
     return out
 
 
-def prepare_images(frames: dict[str, Path], folder: Path, mode: str) -> dict[str, dict]:
+def prepare_frame(image: np.ndarray, mode: str, mask_body: bool) -> tuple[np.ndarray, int]:
+    """The 8-bit frame given to SIFT and dense stereo, and its body-mask area [px] (0 without a mask)."""
+    mask = body_mask(image) if mask_body else None
+    return stretch(image, mode, mask), int(mask.sum()) if mask is not None else 0
+
+
+def prepare_images(frames: dict[str, Path], folder: Path, mode: str, mask_body: bool = True) -> dict[str, dict]:
     """Write the stretched 8-bit frames as ``folder/<name>.png``; returns per-frame facts.
 
-    Facts per frame: ``lit_px`` (pixels above the dark level) and ``black`` (nothing received).
+    With ``mask_body`` only the body (:func:`body_mask`) is kept: stars and sky noise would otherwise
+    give thousands of keypoints on a distant body's frames (measured: 21 000 per Didymos frame at
+    600 km, against 300-2500 on the body itself near closest approach) that cost matching time and
+    can only mislead the two-view geometry. Facts per frame: ``lit_px`` (pixels above the dark level),
+    ``mask_px`` and ``black`` (nothing received).
     """
     import cv2
 
     folder.mkdir(parents=True, exist_ok=True)
     facts = {}
     for name, path in frames.items():
-        image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-        out = stretch(image, mode)
+        out, mask_px = prepare_frame(cv2.imread(str(path), cv2.IMREAD_UNCHANGED), mode, mask_body)
         cv2.imwrite(str(folder / f"{name}.png"), out)
         lit = int(np.count_nonzero(out > 8))
-        facts[name] = {"lit_px": lit, "black": lit == 0}
+        facts[name] = {"lit_px": lit, "mask_px": mask_px, "black": lit == 0}
     return facts
 
 

@@ -4,7 +4,7 @@ Files written:
 
 * ``sparse/`` — the chosen COLMAP model (``cameras.bin``, ``images.bin``, ``points3D.bin``; open it in
   COLMAP's GUI with ``images/`` as the image folder);
-* ``images/`` — the frames as given to SIFT (received frames after the contrast stretch);
+* ``images/`` — the frames as given to SIFT (received frames after the body mask and contrast stretch);
 * ``reference/`` — the triangulation from the exact simulated poses (when no exact known-poses
   candidate already is one), used by the evaluation to align models through shared tracks;
 * ``candidates/<mapper>/`` — every mapper's model, its points (``points.ply``) and ``model.npz``
@@ -35,7 +35,7 @@ class ReconstructStage(Stage):
 
     name = "reconstruct"
     title = "Reconstruction"
-    STAGE_VERSION = 5
+    STAGE_VERSION = 6
     depends_on = ("scene", "compose", "compress")
 
     def params(self, model) -> dict:
@@ -67,7 +67,7 @@ class ReconstructStage(Stage):
         started = time.monotonic()
         frames = received_frames(ctx.upstream["compress"], ctx.cache)
         images = folder / "images"
-        facts = prepare_images(frames, images, cfg.contrast)
+        facts = prepare_images(frames, images, cfg.contrast, cfg.body_mask)
         timings["prepare_s"] = time.monotonic() - started
         say(f"features and matching ({len(frames)} frames)")
         priors = {name: scene["cam_pos_body_m"][int(name[1:])] for name in frames} \
@@ -108,11 +108,14 @@ class ReconstructStage(Stage):
         result.update(products)
         result["timings_s"] = timings
         features = None
-        if ctx.model.compression.codec not in ("png",) and frames:
+        # the yardstick only means something where the received frames differ from the lossless ones
+        altered = ctx.upstream["compress"].result.get("max_abs_error", 1) != 0
+        if altered and frames:
             say("feature yardstick: lossless vs received")
             reference = {name: ctx.cache.get(key).file("science.png")
                          for name, key in ctx.upstream["compose"].meta.get("items", {}).items()}
-            features = diagnose.feature_loss(reference, frames, cfg.contrast, cfg.max_features)
+            features = diagnose.feature_loss(reference, frames, cfg.contrast, cfg.max_features,
+                                             mask_body=cfg.body_mask)
             result["feature_yardstick"] = features
         received_idx = [int(n[1:]) for n in frames]
         result["diagnoses"] = diagnose.diagnoses(
