@@ -147,3 +147,23 @@ def test_far_points_get_the_nearest_vertex_within_one_edge():
     fast = md.query(P, exact_below=10.0)[0]
     assert np.all(fast >= exact - 1e-9) and np.all(fast - exact <= md.edge_max)
     np.testing.assert_allclose(fast[exact < 10.0], exact[exact < 10.0], atol=1e-9)
+
+
+def test_overlay_splat_shows_only_the_near_side_without_pinholes():
+    """The report's z-buffer: a sphere labelled +1 on the near and -1 on the far hemisphere."""
+    from pipeline.evaluate.figures import splat
+
+    rng = np.random.default_rng(3)
+    size = 120
+    p = rng.standard_normal((12 * size * size, 3))  # as overlay_figure: ~20 near-side samples per footprint
+    p /= np.linalg.norm(p, axis=1, keepdims=True)
+    view = np.array([1.0, 0.2, 0.1])
+    label = np.sign(p @ view)
+    img = splat(p, label, view, np.array([0.0, 0.0, 1.0]), size, 1.1)
+    yy, xx = np.mgrid[:size, :size]
+    inner = np.hypot(xx - (size - 1) / 2, yy - (size - 1) / 2) < 0.85 * (size - 1) / 2 / 1.1
+    assert not np.isnan(img[inner]).any()  # no pinholes inside the disc
+    assert (img[inner] == 1).all()  # the far side never shows through
+    # self-test: seen from the other side the same labels read -1, so a wrong depth order would fail
+    back = splat(p, label, -view, np.array([0.0, 0.0, 1.0]), size, 1.1)
+    assert (back[inner] == -1).all()

@@ -23,13 +23,28 @@ def splat(points: np.ndarray, values: np.ndarray, view: np.ndarray, up: np.ndarr
     u = ((points @ x) / extent * 0.5 + 0.5) * (size - 1)
     v = ((-(points @ y)) / extent * 0.5 + 0.5) * (size - 1)
     depth = points @ w  # larger = nearer to a camera at +w
-    iu, iv = np.round(u).astype(int), np.round(v).astype(int)
+    # a 2x2 footprint per sample, so that area-uniform samples leave no pinholes through which the far
+    # side shows (1 px wider limb); one depth sort over all footprints makes the nearest write last
+    iu0, iv0 = np.floor(u).astype(int), np.floor(v).astype(int)
+    iu = np.concatenate([iu0, iu0 + 1, iu0, iu0 + 1])
+    iv = np.concatenate([iv0, iv0, iv0 + 1, iv0 + 1])
     ok = (iu >= 0) & (iu < size) & (iv >= 0) & (iv < size)
-    key = iv[ok] * size + iu[ok]
-    order = np.argsort(depth[ok])  # later (nearer) writes win
+    key, d, vals = (iv * size + iu)[ok], np.tile(depth, 4)[ok], np.tile(np.asarray(values, float), 4)[ok]
+    order = np.argsort(-d, kind="stable")  # nearest first; keep each pixel's first (NumPy does not
+    pixel, first = np.unique(key[order], return_index=True)  # promise which duplicate assignment wins)
     img = np.full(size * size, np.nan)
-    img[key[order]] = values[ok][order]
+    img[pixel] = vals[order][first]
     return img.reshape(size, size)
+
+
+def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Unit area-weighted vertex normals (n, 3)."""
+    tri = vertices[faces]
+    fn = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])  # length = 2 x area
+    vn = np.zeros_like(vertices, dtype=np.float64)
+    for k in range(3):
+        np.add.at(vn, faces[:, k], fn)
+    return vn / np.maximum(np.linalg.norm(vn, axis=1, keepdims=True), 1e-300)
 
 
 def overlay_figure(truth_v, truth_f, recon_v, recon_f, recon_err, truth_dist, truth_observed_v, tau: float,
@@ -38,14 +53,15 @@ def overlay_figure(truth_v, truth_f, recon_v, recon_f, recon_err, truth_dist, tr
     fig = rep.new_figure(11.0, 3.9)
     up = np.array([0.0, 0.0, 1.0]) if abs(view[2]) < 0.9 * np.linalg.norm(view) else np.array([1.0, 0.0, 0.0])
     extent = 1.1 * float(np.abs(truth_v).max())
-    n = 4 * size * size
-    tp, tn = sample_surface(truth_v, truth_f, n, seed)
+    n = 12 * size * size  # ~20 near-side samples per 2x2 footprint: holes are e^-20 unlikely
+    tp, _ = sample_surface(truth_v, truth_f, n, seed)
     # per-sample truth values from the nearest truth vertex (vertex values carry the exact distances)
     from scipy.spatial import cKDTree
 
     nearest = cKDTree(truth_v).query(tp, k=1)[1]
     light = view / np.linalg.norm(view)
-    shade = splat(tp, np.clip(tn @ light, 0, 1), view, up, size, extent)
+    # shaded with area-weighted vertex normals: the facets' own normals speckle a rough truth mesh
+    shade = splat(tp, np.clip(vertex_normals(truth_v, truth_f)[nearest] @ light, 0, 1), view, up, size, extent)
     status = np.where(~truth_observed_v[nearest], 0.5, np.where(truth_dist[nearest] <= tau, 1.0, 0.0))
     comp = splat(tp, status, view, up, size, extent)
     panels = [fig.add_subplot(131), fig.add_subplot(132), fig.add_subplot(133)]
@@ -60,9 +76,10 @@ def overlay_figure(truth_v, truth_f, recon_v, recon_f, recon_err, truth_dist, tr
     else:
         err_img = splat(recon_v, recon_err, view, up, size, extent)
     lim = max(float(np.nanpercentile(np.abs(recon_err), 95)) if len(recon_err) else tau, 1e-9)
+    ax.imshow(np.where(np.isnan(shade), np.nan, 0.85), cmap="gray", vmin=0, vmax=1)  # truth outline: not covered
     im = ax.imshow(err_img, cmap="RdBu_r", vmin=-lim, vmax=lim)
     fig.colorbar(im, ax=ax, fraction=0.046, pad=0.02).set_label("signed error [m] (+ outside)", fontsize=8)
-    ax.set_title("reconstruction, error against truth", fontsize=9)
+    ax.set_title("reconstruction by error (grey: none)", fontsize=9)
     ax = panels[2]
     from matplotlib.colors import ListedColormap
 
@@ -71,6 +88,7 @@ def overlay_figure(truth_v, truth_f, recon_v, recon_f, recon_err, truth_dist, tr
     for ax in panels:
         ax.set_xticks([])
         ax.set_yticks([])
+    fig.subplots_adjust(left=0.02, right=0.98, wspace=0.45)  # room for the colour bar's label
     return rep.figure_png(fig)
 
 
