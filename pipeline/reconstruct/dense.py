@@ -21,15 +21,26 @@ from .frames import Intrinsics
 MAX_FUSED = 400_000  # fused points at most: Poisson and normals cost grow with them, detail does not
 
 
-def choose_pairs(centres: np.ndarray, centre: np.ndarray, baseline_rad: float, max_pairs: int) -> list[tuple[int, int]]:
-    """Index pairs (i, j), j > i in frame order, whose view directions differ by about ``baseline_rad``."""
-    dirs = centres - centre
-    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+def choose_pairs(centres: np.ndarray, centre: np.ndarray, baseline_rad: float, max_pairs: int,
+                 max_scale: float = 1.25) -> list[tuple[int, int]]:
+    """Index pairs (i, j), j > i in frame order, whose view directions differ by about ``baseline_rad``
+    and whose distances to the body differ by at most ``max_scale``.
+
+    The distance test matters on a fly-by: far from closest approach the view direction turns slowly,
+    and the frame at the wanted angle can be several times nearer (measured on the Didymos example:
+    600 km paired with 170 km), a change of scale that rectification cannot remove and that gave
+    disparity spans of thousands of pixels.
+    """
+    rel = centres - centre
+    dist = np.linalg.norm(rel, axis=1)
+    dirs = rel / dist[:, None]
     pairs = []
     for i in range(len(dirs) - 1):
         ang = np.arccos(np.clip(dirs[i + 1:] @ dirs[i], -1.0, 1.0))
-        j = int(np.argmin(np.abs(ang - baseline_rad)))
-        if 0.4 * baseline_rad <= ang[j] <= 2.5 * baseline_rad:
+        ratio = dist[i + 1:] / dist[i]
+        cost = np.where((ratio <= max_scale) & (ratio >= 1.0 / max_scale), np.abs(ang - baseline_rad), np.inf)
+        j = int(np.argmin(cost))
+        if np.isfinite(cost[j]) and 0.4 * baseline_rad <= ang[j] <= 2.5 * baseline_rad:
             pairs.append((i, i + 1 + j))
     if len(pairs) > max_pairs:
         keep = np.linspace(0, len(pairs) - 1, max_pairs).round().astype(int)
@@ -37,8 +48,30 @@ def choose_pairs(centres: np.ndarray, centre: np.ndarray, baseline_rad: float, m
     return pairs
 
 
+def facing_points(points: np.ndarray, view_dirs: np.ndarray | None, centres: list[np.ndarray],
+                  min_cos: float = 0.5, min_points: int = 20) -> np.ndarray:
+    """The sparse points observed from the side of every camera centre in ``centres``.
+
+    A fly-by's sparse cloud covers both hemispheres (before and after closest approach); the far side's
+    points, and gross outliers seen from elsewhere, widened a pair's disparity search past SGBM's
+    limits (measured on the Didymos example: 74 of 88 pairs skipped, spans of 400-6000 px for a body
+    1000 px across). All points when fewer than ``min_points`` qualify.
+    """
+    if view_dirs is None or len(points) == 0:
+        return points
+    keep = np.ones(len(points), bool)
+    for c in centres:
+        to_cam = c - points
+        to_cam /= np.maximum(np.linalg.norm(to_cam, axis=1, keepdims=True), 1e-30)
+        keep &= np.einsum("ij,ij->i", to_cam, view_dirs) >= min_cos
+    return points[keep] if keep.sum() >= min_points else points
+
+
 def _rectify(intr: Intrinsics, Ri, ti, Rj, tj, points: np.ndarray):
-    """Rectification of pair (i, j) centred on the sparse points; None when it cannot be made."""
+    """Rectification of pair (i, j) centred on the sparse points; None when it cannot be made.
+
+    ``points`` should be those seen from the pair's side (:func:`facing_points`).
+    """
     import cv2
 
     K = _opencv_k(intr)
@@ -81,22 +114,27 @@ def _remap(image: np.ndarray, intr: Intrinsics, R: np.ndarray, f: float, cx: flo
 
 
 def pair_points(left: np.ndarray, right: np.ndarray, intr: Intrinsics, Ri, ti, Rj, tj, points: np.ndarray,
-                max_points: int = 150_000) -> tuple[np.ndarray, dict]:
-    """3D points (model frame) from one stereo pair; returns (points (n, 3), facts)."""
+                max_points: int = 150_000, view_dirs: np.ndarray | None = None) -> tuple[np.ndarray, dict]:
+    """3D points (model frame) from one stereo pair; returns (points (n, 3), facts).
+
+    ``view_dirs`` (the sparse points' mean viewing directions) restricts the disparity search to the
+    points seen from this pair's side.
+    """
     import cv2
 
-    rect = _rectify(intr, Ri, ti, Rj, tj, points)
+    facing = facing_points(points, view_dirs, [-Ri.T @ ti, -Rj.T @ tj])
+    rect = _rectify(intr, Ri, ti, Rj, tj, facing)
     if rect is None:
-        return np.zeros((0, 3)), {"skipped": "sparse points behind a camera"}
+        return np.zeros((0, 3)), {"skipped": "sparse points behind a camera", "reason": "behind"}
     if rect["baseline"] < 0:  # make the left image the one with the larger rectified x
-        return pair_points(right, left, intr, Rj, tj, Ri, ti, points, max_points)
+        return pair_points(right, left, intr, Rj, tj, Ri, ti, facing, max_points)
     lo, hi = rect["disp_range"]
     span = hi - lo
     margin = max(16.0, 0.5 * span)
     min_disp = int(math.floor(lo - margin))
     num_disp = int(16 * math.ceil((hi - lo + 2 * margin) / 16.0))
     if num_disp > min(512, intr.width // 2):
-        return np.zeros((0, 3)), {"skipped": f"disparity range {num_disp} px too wide"}
+        return np.zeros((0, 3)), {"skipped": f"disparity range {num_disp} px too wide", "reason": "range"}
     f, cy = rect["f"], rect["cy"]
     left_r = _remap(left, intr, rect["R1"], f, rect["cx1"], cy)
     right_r = _remap(right, intr, rect["R2"], f, rect["cx2"], cy)
@@ -107,7 +145,7 @@ def pair_points(left: np.ndarray, right: np.ndarray, intr: Intrinsics, Ri, ti, R
     try:
         disp = sgbm.compute(left_r, right_r).astype(np.float32) / 16.0
     except cv2.error as exc:
-        return np.zeros((0, 3)), {"skipped": f"SGBM: {str(exc).strip().splitlines()[-1]}"}
+        return np.zeros((0, 3)), {"skipped": f"SGBM: {str(exc).strip().splitlines()[-1]}", "reason": "sgbm"}
     valid = (disp > min_disp) & (left_r > 8)
     ys, xs = np.nonzero(valid)
     if len(xs) > max_points:
@@ -164,15 +202,17 @@ def dense_cloud(model: dict, images: Path, intr: Intrinsics, cfg, token, progres
         return np.zeros((0, 3)), np.zeros((0, 3)), {"pairs": 0, "note": "too few sparse points or frames"}
     centre = np.median(sparse, axis=0)
     pairs = choose_pairs(model["centres"], centre, cfg.dense_baseline, cfg.dense_max_pairs)
-    clouds, views, skipped = [], [], 0
+    clouds, views, skipped, reasons = [], [], 0, {}
     footprints = []
     for k, (i, j) in enumerate(pairs):
         token.check()
         left = cv2.imread(str(images / f"{model['names'][i]}.png"), cv2.IMREAD_GRAYSCALE)
         right = cv2.imread(str(images / f"{model['names'][j]}.png"), cv2.IMREAD_GRAYSCALE)
-        pts, facts = pair_points(left, right, intr, model["R"][i], model["t"][i], model["R"][j], model["t"][j], sparse)
+        pts, facts = pair_points(left, right, intr, model["R"][i], model["t"][i], model["R"][j], model["t"][j], sparse,
+                                 view_dirs=model.get("view_dir"))
         if "skipped" in facts:
             skipped += 1
+            reasons[facts["reason"]] = reasons.get(facts["reason"], 0) + 1
             continue
         pts = pts[box_gate(pts, sparse)]
         if len(pts):
@@ -184,12 +224,13 @@ def dense_cloud(model: dict, images: Path, intr: Intrinsics, cfg, token, progres
             progress(k + 1, len(pairs))
     raw = int(sum(len(c) for c in clouds))
     if not clouds:
-        return np.zeros((0, 3)), np.zeros((0, 3)), {"pairs": len(pairs), "skipped": skipped, "raw_points": 0}
+        return np.zeros((0, 3)), np.zeros((0, 3)), {"pairs": len(pairs), "skipped": skipped, "skip_reasons": reasons,
+                                                    "raw_points": 0}
     voxel = 1.5 * float(np.median(footprints))
     support = 2 if len(clouds) >= 3 else 1
     points, view = fuse(clouds, views, voxel, support)
     while len(points) > MAX_FUSED:  # a surface's point count falls as 1 / voxel^2
         voxel *= 1.05 * math.sqrt(len(points) / MAX_FUSED)
         points, view = fuse(clouds, views, voxel, support)
-    return points, view, {"pairs": len(pairs), "skipped": skipped, "raw_points": raw, "fused_points": int(len(points)),
-                          "voxel": voxel}
+    return points, view, {"pairs": len(pairs), "skipped": skipped, "skip_reasons": reasons, "raw_points": raw,
+                          "fused_points": int(len(points)), "voxel": voxel}
