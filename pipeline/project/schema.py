@@ -288,6 +288,8 @@ class Reconstruction(Section):
         "stretch", description="Monotonic contrast stretch of each frame before feature extraction.")
     body_mask: bool = Field(True, description="Keep only the body (largest bright region) in the frames given to "
                             "SIFT and dense stereo: stars and sky noise are set to 0.")
+    feature_crop: bool = Field(True, description="Extract SIFT features on each frame's box around the body only "
+                               "(keypoints shifted back to the full frame): the cost follows the body's size.")
     max_features: integer(ge=64, le=1_000_000) = Field(8192, description="SIFT features per frame at most.")
     peak_threshold: number(gt=0, le=1) = Field(0.002, description="SIFT peak threshold (on the stretched frame).")
     matcher: Literal["sequential", "exhaustive", "spatial"] = "sequential"

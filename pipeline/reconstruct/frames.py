@@ -134,7 +134,25 @@ def prepare_frame(image: np.ndarray, mode: str, mask_body: bool) -> tuple[np.nda
     return stretch(image, mode, mask), int(mask.sum()) if mask is not None else 0
 
 
-def prepare_images(frames: dict[str, Path], folder: Path, mode: str, mask_body: bool = True) -> dict[str, dict]:
+def body_box(mask: np.ndarray, margin: int = 16, minimum: int = 32, align: int = 32) -> tuple[int, int, int, int]:
+    """Pixel box ``(x0, y0, x1, y1)`` (end exclusive) around a mask, grown by ``margin``; a
+    ``minimum``-sized box in the corner for an empty mask.
+
+    The corner is a multiple of ``align`` so that SIFT's halved octaves sample the crop at the same
+    pixel phase as the full frame.
+    """
+    ys, xs = np.nonzero(mask)
+    h, w = mask.shape
+    if len(xs) == 0:
+        return 0, 0, min(minimum, w), min(minimum, h)
+    x0 = max(0, int(xs.min()) - margin) // align * align
+    y0 = max(0, int(ys.min()) - margin) // align * align
+    x1, y1 = min(w, int(xs.max()) + 1 + margin), min(h, int(ys.max()) + 1 + margin)
+    return x0, y0, max(x1, min(w, x0 + minimum)), max(y1, min(h, y0 + minimum))
+
+
+def prepare_images(frames: dict[str, Path], folder: Path, mode: str, mask_body: bool = True,
+                   crops: Path | None = None) -> dict[str, dict]:
     """Write the stretched 8-bit frames as ``folder/<name>.png``; returns per-frame facts.
 
     With ``mask_body`` only the body (:func:`body_mask`) is kept: stars and sky noise would otherwise
@@ -142,16 +160,27 @@ def prepare_images(frames: dict[str, Path], folder: Path, mode: str, mask_body: 
     600 km, against 300-2500 on the body itself near closest approach) that cost matching time and
     can only mislead the two-view geometry. Facts per frame: ``lit_px`` (pixels above the dark level),
     ``mask_px`` and ``black`` (nothing received).
+
+    With ``crops`` (a folder) each prepared frame is also written there cut to the box around its
+    non-black pixels (:func:`body_box`), and the facts carry the box as ``crop``: feature extraction
+    on the crops costs what the body needs, not the whole sensor (SIFT's pyramid is built over every
+    pixel; the Didymos example spent 4.2 s per 2464x2054 frame on it).
     """
     import cv2
 
     folder.mkdir(parents=True, exist_ok=True)
+    if crops is not None:
+        crops.mkdir(parents=True, exist_ok=True)
     facts = {}
     for name, path in frames.items():
         out, mask_px = prepare_frame(cv2.imread(str(path), cv2.IMREAD_UNCHANGED), mode, mask_body)
         cv2.imwrite(str(folder / f"{name}.png"), out)
         lit = int(np.count_nonzero(out > 8))
         facts[name] = {"lit_px": lit, "mask_px": mask_px, "black": lit == 0}
+        if crops is not None:
+            x0, y0, x1, y1 = body_box(out > 0)
+            cv2.imwrite(str(crops / f"{name}.png"), out[y0:y1, x0:x1])
+            facts[name]["crop"] = [x0, y0, x1, y1]
     return facts
 
 

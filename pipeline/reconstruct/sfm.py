@@ -114,8 +114,46 @@ def write_pose_priors(db_path: Path, positions: dict[str, np.ndarray], sigma_m: 
         db.close()
 
 
+def extract_cropped(images: Path, crops: Path, offsets: dict[str, tuple[int, int]], db_path: Path,
+                    reader, extraction, token) -> None:
+    """SIFT on the cropped frames, written to ``db_path`` as features of the full frames.
+
+    The full frames are imported with the instrument's camera; each crop's keypoints are shifted by
+    its box's corner (COLMAP's keypoint x, y are the first two columns), descriptors copied as they are.
+    """
+    import pycolmap
+
+    crop_db = db_path.with_name("crops.db")
+    crop_db.unlink(missing_ok=True)
+    with colmap_cancellation(token) as ct:
+        pycolmap.extract_features(crop_db, crops, camera_mode=pycolmap.CameraMode.PER_IMAGE,
+                                  extraction_options=extraction, device=pycolmap.Device.cpu, cancellation_token=ct)
+    token.check()
+    pycolmap.Database.open(db_path).close()  # import_images needs an existing database
+    pycolmap.import_images(db_path, images, camera_mode=pycolmap.CameraMode.SINGLE, options=reader)
+    src, dst = pycolmap.Database.open(crop_db), pycolmap.Database.open(db_path)
+    try:
+        ids = {im.name: im.image_id for im in src.read_all_images()}
+        for image in dst.read_all_images():
+            sid = ids.get(image.name)
+            if sid is None:
+                continue
+            keypoints = np.array(src.read_keypoints(sid), np.float32, copy=True)
+            x0, y0 = offsets[Path(image.name).stem]
+            if len(keypoints):
+                keypoints[:, 0] += x0
+                keypoints[:, 1] += y0
+            dst.write_keypoints(image.image_id, keypoints)
+            dst.write_descriptors(image.image_id, src.read_descriptors(sid))
+    finally:
+        src.close()
+        dst.close()
+    crop_db.unlink(missing_ok=True)
+
+
 def build_database(images: Path, db_path: Path, intr: Intrinsics, cfg, token, *,
-                   priors: dict[str, np.ndarray] | None = None, threads: int = -1) -> dict:
+                   priors: dict[str, np.ndarray] | None = None, threads: int = -1,
+                   crops: tuple[Path, dict[str, tuple[int, int]]] | None = None) -> dict:
     """Extract SIFT features and match them into ``db_path``; returns counts per step.
 
     ``cfg`` is the project's reconstruction section. Spatial matching needs ``priors``.
@@ -129,9 +167,12 @@ def build_database(images: Path, db_path: Path, intr: Intrinsics, cfg, token, *,
     extraction.sift.peak_threshold = cfg.peak_threshold
     timings = {}
     started = time.monotonic()
-    with colmap_cancellation(token) as ct:
-        pycolmap.extract_features(db_path, images, camera_mode=pycolmap.CameraMode.SINGLE, reader_options=reader,
-                                  extraction_options=extraction, device=pycolmap.Device.cpu, cancellation_token=ct)
+    if crops is not None:
+        extract_cropped(images, crops[0], crops[1], db_path, reader, extraction, token)
+    else:
+        with colmap_cancellation(token) as ct:
+            pycolmap.extract_features(db_path, images, camera_mode=pycolmap.CameraMode.SINGLE, reader_options=reader,
+                                      extraction_options=extraction, device=pycolmap.Device.cpu, cancellation_token=ct)
     token.check()
     timings["features_s"] = time.monotonic() - started
     if priors:

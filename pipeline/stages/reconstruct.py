@@ -35,7 +35,7 @@ class ReconstructStage(Stage):
 
     name = "reconstruct"
     title = "Reconstruction"
-    STAGE_VERSION = 7
+    STAGE_VERSION = 8
     depends_on = ("scene", "compose", "compress")
 
     def params(self, model) -> dict:
@@ -67,13 +67,16 @@ class ReconstructStage(Stage):
         started = time.monotonic()
         frames = received_frames(ctx.upstream["compress"], ctx.cache)
         images = folder / "images"
-        facts = prepare_images(frames, images, cfg.contrast, cfg.body_mask)
+        crops = work / "crops" if cfg.feature_crop else None
+        facts = prepare_images(frames, images, cfg.contrast, cfg.body_mask, crops)
         timings["prepare_s"] = time.monotonic() - started
         say(f"features and matching ({len(frames)} frames)")
         priors = {name: scene["cam_pos_body_m"][int(name[1:])] for name in frames} \
             if ("prior" in cfg.mappers or cfg.matcher == "spatial") else None
+        offsets = {name: tuple(f["crop"][:2]) for name, f in facts.items()} if crops else None
         counts = sfm.build_database(images, work / "database.db", intr, cfg, ctx.token, priors=priors,
-                                    threads=ctx.jobs if ctx.jobs > 1 else -1)
+                                    threads=ctx.jobs if ctx.jobs > 1 else -1,
+                                    crops=(crops, offsets) if crops else None)
         timings["features_s"], timings["matching_s"] = counts.pop("features_s"), counts.pop("matching_s")
         candidates, models = [], {}
         for name in cfg.mappers:
