@@ -57,3 +57,18 @@ def test_distant_body_frame_has_no_sky_keypoints(dtype):
     masked = sift.detect(out, None)
     assert all(np.hypot(k.pt[0] - 160, k.pt[1] - 128) < 8 + 8 for k in masked)  # on the body or its limb
     assert len(sift.detect(bare, None)) > 10 * max(1, len(masked))
+
+
+def test_faint_body_on_a_zero_sky_and_a_sky_clipped_at_zero():
+    """Regressions measured on real frames: a 1-4 ADU body on an all-zero sky (1280x1024 benchmark),
+    and a sky whose noise is clipped at 0 so that most pixels are 0 (Didymos example)."""
+    yy, xx = np.mgrid[:200, :240]
+    disc = (yy - 100) ** 2 + (xx - 120) ** 2 <= 50 ** 2
+    rng = np.random.default_rng(2)
+    faint = np.zeros((200, 240), np.uint8)
+    faint[disc] = np.round(1 + 3 * np.clip((xx[disc] - 70) / 100, 0, 1))  # shading from 1 to 4 ADU
+    assert body_mask(faint, grow_px=0)[disc].mean() > 0.99
+    clipped = np.clip(np.round(rng.normal(-0.5, 1.5, (200, 240))), 0, 255)
+    clipped[disc] = 150
+    mask = body_mask(clipped.astype(np.uint8), grow_px=0)
+    assert mask[disc].all() and mask.sum() < 1.02 * disc.sum()

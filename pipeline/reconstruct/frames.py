@@ -59,7 +59,7 @@ def received_frames(compress_entry, cache) -> dict[str, Path]:
 def body_mask(image: np.ndarray, grow_px: int = 4) -> np.ndarray:
     """Boolean mask of the body in a frame: its largest bright region, holes filled, grown by ``grow_px``.
 
-    The sky's level and noise come from a sigma-clipped median and MAD of the frame; pixels 8 sigmas
+    The sky's level and noise come from :func:`_clipped_level`; pixels 8 sigmas
     above that level are bright. Stars, hot pixels and sky noise form small separate regions and are
     left out; shadows inside the outline (craters) stay in. When that level is not dark (above 10 % of
     the brightest pixel) the body covers most of the frame and the whole frame is kept. An all-black
@@ -74,7 +74,9 @@ def body_mask(image: np.ndarray, grow_px: int = 4) -> np.ndarray:
     level, sigma = _clipped_level(img)
     if level > 0.1 * top:
         return np.ones(img.shape, bool)
-    bright = (img > level + 8.0 * sigma).astype(np.uint8)
+    # at least half a grey level: a noiseless (or clipped) sky of zeros has no spread at all, and a
+    # faint body may span only 1-4 ADU (measured: the 1280x1024 benchmark frames)
+    bright = (img > level + max(8.0 * sigma, 0.5)).astype(np.uint8)
     bright = cv2.morphologyEx(bright, cv2.MORPH_CLOSE, np.ones((5, 5), np.uint8))
     count, labels, stats, _ = cv2.connectedComponentsWithStats(bright, connectivity=8)
     if count < 2:
@@ -88,14 +90,23 @@ def body_mask(image: np.ndarray, grow_px: int = 4) -> np.ndarray:
     return body.astype(bool)
 
 
-def _clipped_level(img: np.ndarray, rounds: int = 5) -> tuple[float, float]:
-    """Median and MAD-sigma of the frame, clipped at 3 sigma above the median ``rounds`` times."""
-    vals = img.ravel()[:: max(1, img.size // 200_000)].astype(np.float64)
-    level, sigma = float(np.median(vals)), float("inf")
-    for _ in range(rounds):
-        sel = vals[vals <= level + 3.0 * sigma] if np.isfinite(sigma) else vals
-        level = float(np.median(sel))
-        sigma = max(1.4826 * float(np.median(np.abs(sel - level))), 0.5)
+def _clipped_level(img: np.ndarray) -> tuple[float, float]:
+    """The sky's level and noise sigma: the median of the pixels after clipping 5 sigma above it, and
+    the noise from neighbour differences (MAD / sqrt 2).
+
+    Neighbour differences measure the noise even where the sky is clipped at zero (most pixels 0, so a
+    MAD of the values themselves would be 0) and are not inflated by a body that covers part of the frame.
+    """
+    step = max(1, img.size // 200_000)
+    vals = img.ravel()[::step].astype(np.float64)
+    level = float(np.median(vals))
+    f = img.astype(np.float64)
+    diffs = np.diff(f, axis=1).ravel()[::step]
+    sigma = 1.4826 * float(np.median(np.abs(diffs))) / np.sqrt(2.0)
+    if sigma == 0.0:  # most neighbours equal (a sky mostly clipped to 0): RMS of the sky's small steps
+        at_sky = (np.minimum(f[:, 1:], f[:, :-1]) <= level).ravel()[::step] & (np.abs(diffs) <= 2.0)
+        sigma = float(np.sqrt(np.mean(diffs[at_sky] ** 2)) / np.sqrt(2.0)) if at_sky.any() else 0.0
+    level = float(np.median(vals[vals <= level + max(5.0 * sigma, 0.5)]))
     return level, sigma
 
 

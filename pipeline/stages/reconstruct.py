@@ -35,7 +35,7 @@ class ReconstructStage(Stage):
 
     name = "reconstruct"
     title = "Reconstruction"
-    STAGE_VERSION = 8
+    STAGE_VERSION = 9
     depends_on = ("scene", "compose", "compress")
 
     def params(self, model) -> dict:
