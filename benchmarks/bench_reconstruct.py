@@ -2,7 +2,8 @@
 
 The scene is the quick example's body (780 m, procedural) flown past at 20 km and 1 km/s with the
 terminator in view; the instrument's pixel pitch is scaled with the width so the field of view stays the
-same and the ground sample distance improves with resolution. Each configuration renders (Cycles, 4 spp),
+same and the ground sample distance improves with resolution, and the exposure is automatic per frame
+(peak at 80 % of the full well) so that every resolution gets a well-exposed frame. Each configuration renders (Cycles, 4 spp),
 composes, compresses losslessly, reconstructs (incremental SfM + the known-poses upper bound, SGBM dense,
 Poisson) and evaluates. The table shows the goals for 120 frames at 1280x1024 beside the measured values.
 
@@ -38,7 +39,11 @@ def _project(folder: Path, frames: int, width: int) -> Path:
                "instrument.focal_length": "80 mm", "encounter.side": "with_terminator", "compression.rd": [],
                "compression.crop": False, "reconstruction.mappers": ["incremental", "known_poses"],
                "reconstruction.dense_max_pairs": 200, "reconstruction.mesh_max_faces": 200000,
-               "evaluation.sample_points": 200000, "body.max_faces": 1_400_000, "output.dir": "out"}
+               "evaluation.sample_points": 200000, "body.max_faces": 1_400_000, "output.dir": "out",
+               # per-frame exposure to 80 % of the full well: with a fixed 1 ms the quarter-size pixels of
+               # 1280x1024 collected a quarter of the light and the body spanned 0-4 ADU (measured), so
+               # the resolution step measured quantisation instead of resolution
+               "sensor.exposure_mode": "auto"}
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / "bench.sispo"
     base.with_changes(changes).save(path)

@@ -307,6 +307,9 @@ class Reconstruction(Section):
         "sgbm", description="'sgbm': OpenCV semi-global matching on rectified pairs (CPU); 'colmap': PatchMatch (CUDA only).")
     dense_baseline: quantity("angle", gt=0.0) = Field("10 deg", description="Target view-angle change of a stereo pair.")
     dense_max_pairs: integer(ge=1, le=100_000) = Field(200, description="Stereo pairs at most (evenly spread).")
+    dense_levels: list[integer(ge=0, le=4)] = Field(
+        [0], min_length=1, description="Pyramid levels SGBM runs at (0: full resolution, 1: half, 2: quarter); "
+                                       "the points of every level are fused.")
     mesh: Literal["none", "poisson"] = "poisson"
     poisson_depth: Optional[integer(ge=5, le=14)] = Field(
         None, description="Octree depth of the Poisson reconstruction; default: cells of about two point spacings.")

@@ -114,11 +114,13 @@ def _remap(image: np.ndarray, intr: Intrinsics, R: np.ndarray, f: float, cx: flo
 
 
 def pair_points(left: np.ndarray, right: np.ndarray, intr: Intrinsics, Ri, ti, Rj, tj, points: np.ndarray,
-                max_points: int = 150_000, view_dirs: np.ndarray | None = None) -> tuple[np.ndarray, dict]:
+                max_points: int = 150_000, view_dirs: np.ndarray | None = None,
+                levels: tuple[int, ...] = (0,)) -> tuple[np.ndarray, dict]:
     """3D points (model frame) from one stereo pair; returns (points (n, 3), facts).
 
     ``view_dirs`` (the sparse points' mean viewing directions) restricts the disparity search to the
-    points seen from this pair's side.
+    points seen from this pair's side. ``levels`` are the pyramid levels SGBM runs at (0: full
+    resolution, 1: half, ...); each gives up to ``max_points`` points.
     """
     import cv2
 
@@ -127,7 +129,7 @@ def pair_points(left: np.ndarray, right: np.ndarray, intr: Intrinsics, Ri, ti, R
     if rect is None:
         return np.zeros((0, 3)), {"skipped": "sparse points behind a camera", "reason": "behind"}
     if rect["baseline"] < 0:  # make the left image the one with the larger rectified x
-        return pair_points(right, left, intr, Rj, tj, Ri, ti, facing, max_points)
+        return pair_points(right, left, intr, Rj, tj, Ri, ti, facing, max_points, levels=levels)
     lo, hi = rect["disp_range"]
     span = hi - lo
     margin = max(16.0, 0.5 * span)
@@ -138,33 +140,54 @@ def pair_points(left: np.ndarray, right: np.ndarray, intr: Intrinsics, Ri, ti, R
     f, cy = rect["f"], rect["cy"]
     left_r = _remap(left, intr, rect["R1"], f, rect["cx1"], cy)
     right_r = _remap(right, intr, rect["R2"], f, rect["cx2"], cy)
-    # local contrast for the matcher: on a sunny-side view the albedo texture spans a few grey levels,
-    # and SGBM's matches there were a median 127 m off (Didymos example, exact poses, frames 58/59);
-    # with CLAHE (clip 4, ~80 px tiles) 3.2 m, and 56 % instead of 22 % within 1 % R
-    tiles = int(np.clip(round(intr.width / 80), 2, 64))
-    clahe = cv2.createCLAHE(clipLimit=4.0, tileGridSize=(tiles, tiles))
-    left_m, right_m = clahe.apply(left_r), clahe.apply(right_r)
-    block = 5
-    sgbm = cv2.StereoSGBM_create(minDisparity=min_disp, numDisparities=num_disp, blockSize=block,
-                                 P1=8 * block * block, P2=32 * block * block, disp12MaxDiff=1, uniquenessRatio=10,
-                                 speckleWindowSize=60, speckleRange=2, mode=cv2.STEREO_SGBM_MODE_SGBM_3WAY)
-    try:
-        disp = sgbm.compute(left_m, right_m).astype(np.float32) / 16.0
-    except cv2.error as exc:
-        return np.zeros((0, 3)), {"skipped": f"SGBM: {str(exc).strip().splitlines()[-1]}", "reason": "sgbm"}
-    valid = (disp > min_disp) & (left_r > 8)
-    ys, xs = np.nonzero(valid)
-    if len(xs) > max_points:
-        keep = np.random.default_rng(0).choice(len(xs), max_points, replace=False)
-        ys, xs = ys[keep], xs[keep]
-    d = disp[ys, xs] - (rect["cx1"] - rect["cx2"])
+    found, pixels = [], 0
+    for level in levels:
+        try:
+            xs, ys, disp = _level_disparities(left_r, right_r, min_disp, num_disp, level, max_points)
+        except cv2.error as exc:
+            return np.zeros((0, 3)), {"skipped": f"SGBM: {str(exc).strip().splitlines()[-1]}", "reason": "sgbm"}
+        pixels += len(xs)
+        found.append((xs, ys, disp))
+    xs, ys, disp = (np.concatenate(a) for a in zip(*found))
+    d = disp - (rect["cx1"] - rect["cx2"])
     ok = d > 1e-3
-    ys, xs, d = ys[ok], xs[ok], d[ok]
+    xs, ys, d = xs[ok], ys[ok], d[ok]
     z = f * rect["baseline"] / d
     rect_pts = np.stack([(xs - rect["cx1"]) * z / f, (ys - cy) * z / f, z], axis=1)
     cam = rect_pts @ rect["R1"]  # rectified -> camera i (R1 maps camera i to rectified)
     model = (cam - ti) @ Ri  # camera i -> model frame
-    return model, {"pixels": int(valid.sum()), "disparities": num_disp}
+    return model, {"pixels": pixels, "disparities": num_disp}
+
+
+def _level_disparities(left_r: np.ndarray, right_r: np.ndarray, min_disp: int, num_disp: int, level: int,
+                       max_points: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """SGBM on a rectified pair at pyramid ``level``: valid pixels' full-resolution x, y and disparity.
+
+    CLAHE first: on a sunny-side view the albedo texture spans a few grey levels, and SGBM's matches
+    there were a median 127 m off (Didymos example, exact poses, frames 58/59); with CLAHE (clip 4,
+    tiles of about 80 px) 3.2 m, and 56 % instead of 22 % within 1 % R. A pyramid level k keeps the
+    pixel (i, j) of level 0's (2^k i, 2^k j) (OpenCV's pyrDown) and scales disparities by 2^k.
+    """
+    import cv2
+
+    a, b = left_r, right_r
+    for _ in range(level):
+        a, b = cv2.pyrDown(a), cv2.pyrDown(b)
+    scale = 2 ** level
+    tiles = int(np.clip(round(a.shape[1] / 80), 2, 64))
+    clahe = cv2.createCLAHE(clipLimit=4.0, tileGridSize=(tiles, tiles))
+    lo = int(math.floor(min_disp / scale))
+    count = max(16, int(16 * math.ceil(num_disp / scale / 16.0)))
+    block = 5
+    sgbm = cv2.StereoSGBM_create(minDisparity=lo, numDisparities=count, blockSize=block,
+                                 P1=8 * block * block, P2=32 * block * block, disp12MaxDiff=1, uniquenessRatio=10,
+                                 speckleWindowSize=60, speckleRange=2, mode=cv2.STEREO_SGBM_MODE_SGBM_3WAY)
+    disp = sgbm.compute(clahe.apply(a), clahe.apply(b)).astype(np.float32) / 16.0
+    ys, xs = np.nonzero((disp > lo) & (a > 8))
+    if len(xs) > max_points:
+        keep = np.random.default_rng(level).choice(len(xs), max_points, replace=False)
+        ys, xs = ys[keep], xs[keep]
+    return scale * xs.astype(np.float64), scale * ys.astype(np.float64), scale * disp[ys, xs].astype(np.float64)
 
 
 def box_gate(points: np.ndarray, sparse: np.ndarray, grow: float = 0.25) -> np.ndarray:
@@ -215,7 +238,7 @@ def dense_cloud(model: dict, images: Path, intr: Intrinsics, cfg, token, progres
         left = cv2.imread(str(images / f"{model['names'][i]}.png"), cv2.IMREAD_GRAYSCALE)
         right = cv2.imread(str(images / f"{model['names'][j]}.png"), cv2.IMREAD_GRAYSCALE)
         pts, facts = pair_points(left, right, intr, model["R"][i], model["t"][i], model["R"][j], model["t"][j], sparse,
-                                 view_dirs=model.get("view_dir"))
+                                 view_dirs=model.get("view_dir"), levels=tuple(sorted(set(cfg.dense_levels))))
         if "skipped" in facts:
             skipped += 1
             reasons[facts["reason"]] = reasons.get(facts["reason"], 0) + 1
