@@ -124,11 +124,7 @@ class Project:
         ``tomlkit``, so comments and layout survive; fields not changed keep their inline comments.
         """
         raw = copy.deepcopy(self.raw)
-        for dotted, value in changes.items():
-            if delete is not None and value is delete:
-                delete_path(raw, dotted)
-            else:
-                set_path(raw, dotted, value)
+        apply_changes(raw, changes, delete)
         project = project_from_raw(raw, path or self.path)
         project.text = None
         if self.text is not None and not self.migrations:
@@ -183,16 +179,22 @@ def delete_path(raw, dotted: str) -> None:
     node.pop(leaf, None)
 
 
+def apply_changes(node, changes: dict[str, Any], delete: object = None) -> None:
+    """Apply dotted-path changes to a mapping (a dict or a ``tomlkit`` document) in place; values
+    that are ``delete`` remove their field."""
+    for dotted, value in changes.items():
+        if delete is not None and value is delete:
+            delete_path(node, dotted)
+        else:
+            set_path(node, dotted, value)
+
+
 def edit_text(text: str, changes: dict[str, Any], delete: object = None) -> str:
     """Project text with dotted-path changes applied by ``tomlkit`` (comments and layout kept)."""
     import tomlkit
 
     doc = tomlkit.parse(text)
-    for dotted, value in changes.items():
-        if delete is not None and value is delete:
-            delete_path(doc, dotted)
-        else:
-            set_path(doc, dotted, value)
+    apply_changes(doc, changes, delete)
     return tomlkit.dumps(doc)
 
 
