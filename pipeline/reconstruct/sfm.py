@@ -63,8 +63,7 @@ class Candidate:
     def quality_key(self) -> tuple:
         """Observable quality, larger is better (never uses the truth)."""
         err = self.reprojection_px if self.reprojection_px is not None else float("inf")
-        shading = self.extra.get("shading_correlation")
-        return (self.status == "ok", shading is None or shading >= 0.0, self.registered, self.points, -err)
+        return (self.status == "ok", not reversed_by_shading(self), self.registered, self.points, -err)
 
 
 @contextlib.contextmanager
@@ -346,7 +345,7 @@ def run_mapper(name: str, db_path: Path, images: Path, work: Path, cfg, scene: d
     if cand.models > 1:
         cand.note = f"{cand.models} separate models; the largest is kept"
     cand.extra["shading_correlation"] = shading_consistency(best, images, scene)
-    if cand.extra["shading_correlation"] is not None and cand.extra["shading_correlation"] < 0:
+    if reversed_by_shading(cand):
         cand.note = (cand.note + "; " if cand.note else "") + \
             "shading disagrees with the Sun: likely depth-reversed (mirror) model"
     return cand, best
