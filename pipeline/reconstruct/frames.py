@@ -100,11 +100,13 @@ def _clipped_level(img: np.ndarray) -> tuple[float, float]:
     step = max(1, img.size // 200_000)
     vals = img.ravel()[::step].astype(np.float64)
     level = float(np.median(vals))
-    f = img.astype(np.float64)
-    diffs = np.diff(f, axis=1).ravel()[::step]
+    # every step-th horizontal neighbour pair, without a float copy of the whole frame
+    rows, cols = np.divmod(np.arange(0, img.shape[0] * (img.shape[1] - 1), step), img.shape[1] - 1)
+    left, right = img[rows, cols].astype(np.float64), img[rows, cols + 1].astype(np.float64)
+    diffs = right - left
     sigma = 1.4826 * float(np.median(np.abs(diffs))) / np.sqrt(2.0)
     if sigma == 0.0:  # most neighbours equal (a sky mostly clipped to 0): RMS of the sky's small steps
-        at_sky = (np.minimum(f[:, 1:], f[:, :-1]) <= level).ravel()[::step] & (np.abs(diffs) <= 2.0)
+        at_sky = (np.minimum(left, right) <= level) & (np.abs(diffs) <= 2.0)
         sigma = float(np.sqrt(np.mean(diffs[at_sky] ** 2)) / np.sqrt(2.0)) if at_sky.any() else 0.0
     level = float(np.median(vals[vals <= level + max(5.0 * sigma, 0.5)]))
     return level, sigma
