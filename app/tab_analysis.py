@@ -80,6 +80,7 @@ class ReconstructionTab(QWidget):
         rows = []
         if ev is not None and ev.entry is not None:
             r = ev.entry.result or {}
+            rows += score_rows(r)
             rows += [[k, v] for k, v in (r.get("metrics") or {}).items()]
             rows += [[k, r[k]] for k in ("radius_m", "tau_m") if k in r]
             cams = r.get("cameras") or {}
@@ -138,6 +139,40 @@ class ReconstructionTab(QWidget):
             p.add_mesh(mesh, **kwargs) if mesh.n_cells else p.add_points(mesh, **kwargs)
         p.reset_camera()
         p.render()
+
+
+SCORE_KEYS = (("accuracy_median_m", "accuracy median [m]"), ("accuracy_p95_m", "accuracy p95 [m]"),
+              ("completeness_observed", "completeness observed"), ("fscore", "F observed"),
+              ("fscore_all", "F whole surface"))
+
+
+def score_rows(result: dict) -> list[list]:
+    """The evaluation's three scores first: what was scored and how it was chosen, then mission (the
+    headline), shape (with the truth fit's shift and rotation) and bound, mesh and sparse."""
+    scores = result.get("scores")
+    if not scores:
+        return []
+    choice = result.get("choice") or {}
+    rows = [["scored model", f"{result.get('chosen')} ({result.get('scored_model')})"],
+            ["how chosen", choice.get("how", "")],
+            ["observed surface (lit and seen)", result.get("observed_fraction")]]
+    for score in ("mission", "shape", "bound"):
+        sc = scores.get(score) or {}
+        for product in ("mesh", "sparse"):
+            m = sc.get(product)
+            if m is None:
+                continue
+            label = f"{score} ({product}{', headline' if score == 'mission' else ''})"
+            rows += [[f"{label}: {name}", m.get(key)] for key, name in SCORE_KEYS]
+            fit = sc.get(f"{product}_fit")
+            if score == "shape" and fit:
+                rows += [[f"{label}: fit shift [m]", fit.get("shift_m")],
+                         [f"{label}: fit rotation [deg]", fit.get("rotation_deg")]]
+        if sc.get("note"):
+            rows.append([score, sc["note"]])
+        if score == "bound" and sc.get("label"):
+            rows.append(["bound", sc["label"]])
+    return rows
 
 
 def candidate_speed_error(states: dict) -> list[tuple[str, float, float]]:
@@ -267,6 +302,8 @@ class StudyTab(QWidget):
                 if state.entry is not None and name != "scene":
                     result = state.entry.result or {}
                     source = result.get("metrics", result) if name == "evaluate" else result
+                    if name == "evaluate" and result.get("scored_model"):  # the headline is the mission score
+                        row["evaluate.scored_model"] = result["scored_model"]
                     row.update({f"{name}.{k}": v for k, v in results.flat_numbers(source).items()
                                 if not k.startswith(("noise_check", "downlink"))})
             self._rows.append(row)

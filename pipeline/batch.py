@@ -106,7 +106,8 @@ def _run_report(run: StudyRun, graph: Graph, result: RunResult, manifest: dict, 
                 progress: Progress, token: CancelToken) -> str:
     model = run.project.model
     records = result.records
-    sections = [("Project", _project_table(run))]
+    sections = run_sections(graph, result, cache, progress, token, hook="headline")  # e.g. mission / shape / bound
+    sections.append(("Project", _project_table(run)))
     rows = []
     for r in records:
         state = "cache hit" if r.cache_hit else r.status

@@ -133,8 +133,11 @@ def drive(runs: list[StudyRun], graph: Graph, cache: Cache, *, executor, token: 
 
 
 def run_sections(graph: Graph, result: RunResult, cache: Cache, progress: Progress,
-                 token: CancelToken) -> list[tuple[str, str]]:
-    """Each finished stage's report sections for one run (a broken figure becomes a note, not a lost run)."""
+                 token: CancelToken, hook: str = "report") -> list[tuple[str, str]]:
+    """Each finished stage's report sections for one run (a broken figure becomes a note, not a lost run).
+
+    ``hook`` is ``"report"`` (the stage's own sections) or ``"headline"`` (those that open the report).
+    """
     sections = []
     with REPORT_LOCK:
         for record in result.records:
@@ -142,8 +145,8 @@ def run_sections(graph: Graph, result: RunResult, cache: Cache, progress: Progre
                 continue
             stage = graph.stages[record.name]
             try:
-                sections.extend(stage.report(report_context(stage, result.run.project, cache, record, progress,
-                                                            token), record.entry))
+                sections.extend(getattr(stage, hook)(report_context(stage, result.run.project, cache, record,
+                                                                    progress, token), record.entry))
             except Exception as exc:
                 log.warning("report section of %s failed: %s", record.name, exc)
                 sections.append((stage.title, f"<p class='failed'>report section failed: {rep.escape(exc)}</p>"))

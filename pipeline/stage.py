@@ -240,6 +240,11 @@ class Stage:
         """Report sections ``(heading, html)`` for this stage's result (``ctx.upstream`` is filled)."""
         return []
 
+    def headline(self, ctx: StageContext, entry: Entry) -> list[tuple[str, str]]:
+        """Sections that open the run's report, before the project table: the numbers a reader must see
+        first (the evaluation's mission / shape / bound scores). None by default."""
+        return []
+
     def summary(self, entry: Entry) -> dict:
         """Numbers for ``summary.json``."""
         result = entry.result

@@ -82,6 +82,15 @@ def test_run_fills_every_result_tab(qtbot, quick_copy, monkeypatch, tmp_path):
     assert recon.metrics.rowCount() > 5 and recon.plotter is not None
     quantities = [recon.metrics.item(r, 0).text() for r in range(recon.metrics.rowCount())]
     assert any(q.startswith("accuracy") for q in quantities) and "reconstruct.chosen" in quantities
+    # the three scores first: what was scored, then mission (the headline), shape with its fit, bound
+    assert quantities[:2] == ["scored model", "how chosen"]
+    scored = recon.metrics.item(0, 1).text()
+    if scored.endswith("(mission)"):
+        assert any(q.startswith("mission (") and q.endswith("accuracy median [m]") for q in quantities)
+    else:  # every SfM model rejected: the mission row says so
+        assert scored.endswith("(bound)") and "mission" in quantities
+    assert any(q.startswith("shape (") and q.endswith("fit shift [m]") for q in quantities)
+    assert "bound" in quantities or any(q.startswith("bound (") for q in quantities)
     assert recon.shown_scalar == "error_m"
     recon.view_choice.setCurrentIndex(1)  # completeness view of the truth
     assert recon.shown_scalar == "distance_m"

@@ -83,6 +83,27 @@ def test_scores_are_finite_and_within_loose_bounds(flyby):
     assert summary["stages"]["evaluate"]["metrics"]["fscore"] == mesh["fscore"]
 
 
+def test_the_report_opens_with_mission_shape_and_bound_and_says_what_was_scored(flyby):
+    """An SfM model chosen: the headline is its mission score (no truth fit), beside shape and bound."""
+    _, folder, outcome = flyby
+    ev = _result(outcome, "evaluate")
+    summary = json.loads((folder / "out" / "summary.json").read_text())["stages"]["evaluate"]
+    assert ev["scored_model"] == summary["scored_model"] == "mission"
+    assert summary["how_chosen"].startswith("chosen by observable quality")
+    sc = summary["scores"]
+    assert summary["metrics"] == sc["mission"]["mesh"] == ev["mesh"]  # the headline is the mission score
+    assert sc["shape"]["mesh"] is not None and sc["shape"]["mesh_fit"]["shift_m"] >= 0.0
+    assert sc["bound"]["sparse"] is not None and sc["bound"]["label"].startswith("upper bound: exact simulated poses")
+    # the truth fit can only lower the median distance it minimises (trimmed): shape <= mission, up to noise
+    assert sc["shape"]["mesh"]["accuracy_median_m"] <= 1.05 * sc["mission"]["mesh"]["accuracy_median_m"]
+    html = (folder / "out" / "report.html").read_text()
+    first = html.index("<h2>")
+    assert html[first:].startswith("<h2>Scores: mission / shape / bound</h2>")
+    assert html.index("Scored model: ") < html.index("<h2>Project</h2>")
+    for cell in ("mission (the headline)", "F whole surface", "the fit moved it", "not available to a mission"):
+        assert cell in html[first:html.index("<h2>Project</h2>")], cell
+
+
 def test_an_evaluation_edit_reruns_only_the_evaluation(flyby):
     path, folder, _ = flyby
     replace_line(path, "sample_points = 20000", "sample_points = 20000\ntolerance = 0.02")

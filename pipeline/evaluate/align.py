@@ -64,14 +64,16 @@ def apply(s: float, A: np.ndarray, T: np.ndarray, points: np.ndarray) -> np.ndar
 
 def icp(points: np.ndarray, truth, s: float, A: np.ndarray, T: np.ndarray, iterations: int = 60,
         trim: float = 0.9, max_points: int = 5_000, seed: int = 0, tol: float = 1e-3,
-        exact_below: float = np.inf) -> tuple[float, np.ndarray, np.ndarray, dict]:
+        exact_below: float = np.inf, abs_tol: float = 1e-4) -> tuple[float, np.ndarray, np.ndarray, dict]:
     """Refine the rotation and translation of (s, A, T) by trimmed rigid ICP against the truth surface.
 
     Each step pairs the points (model frame) with their exact closest points on ``truth`` (a
     MeshDistance) and fits a rigid motion to the ``trim`` share with the smallest distances. The scale
     stays the camera-based one: with a free scale, one-sided ICP of a partial model shrinks it onto a
     patch of the surface. Correspondences of points farther than ``exact_below`` from the surface may be
-    approximate (any nearby surface point pulls a far-off model in as well, and much faster).
+    approximate (any nearby surface point pulls a far-off model in as well, and much faster). It stops
+    when the trimmed rms changes by less than ``tol`` of itself plus ``abs_tol`` [m] (a model already on
+    the surface would otherwise chase rounding for every iteration).
     """
     rng = np.random.default_rng(seed)
     pts = points if len(points) <= max_points else points[rng.choice(len(points), max_points, replace=False)]
@@ -86,7 +88,7 @@ def icp(points: np.ndarray, truth, s: float, A: np.ndarray, T: np.ndarray, itera
             break
         _, dR, dt = rigid(cur[keep], q[keep])
         A, T = dR @ A, dR @ T + dt
-        if len(history) > 1 and abs(history[-2] - history[-1]) <= tol * history[-1]:
+        if len(history) > 1 and abs(history[-2] - history[-1]) <= tol * history[-1] + abs_tol:
             break
     return s, A, T, {"iterations": it + 1, "rms_first_m": history[0] if history else None,
                      "rms_last_m": history[-1] if history else None}

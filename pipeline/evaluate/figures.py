@@ -92,15 +92,36 @@ def overlay_figure(truth_v, truth_f, recon_v, recon_f, recon_err, truth_dist, tr
     return rep.figure_png(fig)
 
 
-def error_histogram(values: dict[str, np.ndarray], radius: float, tau: float) -> bytes:
-    """Histograms of reconstruction -> truth distances in % R, one curve per candidate."""
-    fig = rep.new_figure(6.5, 3.0)
-    ax = fig.add_subplot(111)
-    for label, d in values.items():
-        if len(d):
-            ax.hist(100.0 * d / radius, bins=60, histtype="step", label=label, density=True)
-    ax.axvline(100.0 * tau / radius, color="k", ls="--", lw=0.8, label="tau")
-    ax.set_xlabel("distance to truth [% of R]")
-    ax.set_ylabel("density")
-    ax.legend(fontsize=7)
+def error_histogram(series: list[tuple[str, np.ndarray, bool]], radius: float, tau: float) -> bytes:
+    """Reconstruction -> truth distance histograms in % R, each series on its own axes.
+
+    ``series``: (label, distances [m], rejected). Each panel's axis ends at that series' 99th percentile
+    (the share beyond it is stated in the title), so one grossly wrong model (a mirror image at 600 % R)
+    no longer squashes the others into one spike; rejected candidates come last, grey, marked as such.
+    """
+    series = [s for s in series if len(s[1])]
+    series = [s for s in series if not s[2]] + [s for s in series if s[2]]
+    n = max(len(series), 1)
+    cols = min(n, 3)
+    rows = (n + cols - 1) // cols
+    fig = rep.new_figure(3.4 * cols, 2.4 * rows)
+    tau_pct = 100.0 * tau / radius
+    for k, (label, d, rejected) in enumerate(series):
+        ax = fig.add_subplot(rows, cols, k + 1)
+        pct = 100.0 * np.asarray(d, float) / radius
+        clip = float(np.percentile(pct, 99))
+        hi = max(clip, 1.2 * tau_pct)
+        low = float(np.percentile(pct, 1))
+        lo = 0.0 if low < 0.5 * hi else low  # a model far off the surface: no empty axis from 0
+        ax.hist(pct[(pct >= lo) & (pct <= hi)], bins=50, range=(lo, hi), histtype="stepfilled",
+                color="#9e9e9e" if rejected else "#1f77b4", alpha=0.8)
+        ax.axvline(tau_pct, color="k", ls="--", lw=0.8)
+        beyond = float(np.mean((pct > hi) | (pct < lo))) * 100.0
+        title = f"{'REJECTED: ' if rejected else ''}{label}\nmedian {np.median(pct):.2f} % R; clipped at p99 " \
+                f"{clip:.2f} % R ({beyond:.1f} % outside)"
+        ax.set_title(title, fontsize=7, color="#777777" if rejected else "black")
+        ax.set_xlabel("distance to truth [% of R] (dashed: tau)", fontsize=7)
+        ax.tick_params(labelsize=6)
+        ax.set_yticks([])
+    fig.tight_layout()
     return rep.figure_png(fig)

@@ -7,7 +7,9 @@ Definitions (tau = ``evaluation.tolerance`` x R):
 * completeness — share of truth samples within tau of the reconstruction, over the observed part (lit and
   seen in at least one frame) and over the whole surface;
 * precision — share of reconstruction samples within tau of the truth; F-score = 2PR / (P + R) with
-  R = observed completeness (Knapitsch et al. 2017, Tanks and Temples; Schöps et al. 2017, ETH3D);
+  R = observed completeness (Knapitsch et al. 2017, Tanks and Temples; Schöps et al. 2017, ETH3D), and
+  ``fscore_all`` with R = completeness over the whole surface (what a fly-by that sees half the body
+  can reach at most);
 * chamfer — (mean accuracy + mean truth_observed -> reconstruction distance) / 2;
 * Hausdorff — the larger of the two one-sided maxima (over the observed truth).
 """
@@ -51,6 +53,8 @@ def scores(acc: np.ndarray, acc_signed: np.ndarray, comp: np.ndarray, observed: 
     comp_obs = comp[observed] if observed.any() else comp
     precision = float(np.mean(acc <= tau)) if len(acc) else 0.0
     recall = float(np.mean(comp_obs <= tau)) if len(comp_obs) else 0.0
+    recall_all = float(np.mean(comp <= tau)) if len(comp) else 0.0
+    f = lambda p, r: 2 * p * r / (p + r) if p + r > 0 else 0.0  # noqa: E731
     out = {
         "accuracy_mean_m": float(np.mean(acc)), "accuracy_median_m": float(np.median(acc)),
         "accuracy_p95_m": float(np.percentile(acc, 95)), "bias_m": float(np.mean(acc_signed)),
@@ -59,9 +63,9 @@ def scores(acc: np.ndarray, acc_signed: np.ndarray, comp: np.ndarray, observed: 
     }
     out.update({k[:-2] + "_pct_R": 100.0 * v / radius for k, v in list(out.items())})
     out.update({
-        "completeness_observed": recall, "completeness_all": float(np.mean(comp <= tau)),
+        "completeness_observed": recall, "completeness_all": recall_all,
         "observed_fraction": float(np.mean(observed)), "precision": precision,
-        "fscore": 2 * precision * recall / (precision + recall) if precision + recall > 0 else 0.0,
+        "fscore": f(precision, recall), "fscore_all": f(precision, recall_all),
         "samples_reconstruction": int(len(acc)), "samples_truth": int(len(comp)),
     })
     return out

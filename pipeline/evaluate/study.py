@@ -2,6 +2,11 @@
 
 This is the figure the thesis could not draw: for each setting of the non-compression axes (body size,
 fly-by distance, ...), one line through the codec settings, data volume on the x axis.
+
+Runs are compared on their headline score (``metrics``): the *mission* score of the chosen model. A run
+whose every SfM model was rejected is scored on the exact-pose bound instead; its ``scored_model`` is in
+the table and its points are drawn hollow, so that "exact poses against SfM poses" is never read as
+"lossless against lossy".
 """
 
 from __future__ import annotations
@@ -21,17 +26,23 @@ def _scored(points):
         yield p, comp.result, ev.result["metrics"]
 
 
-def _points(points) -> dict[str, list[tuple[float, float, float, str]]]:
-    groups: dict[str, list[tuple[float, float, float, str]]] = {}
+def scored_model(point) -> str:
+    """Which model a run's headline score is of: ``mission``, ``bound`` or ``reference``."""
+    return point.entries["evaluate"].result.get("scored_model", "mission")
+
+
+def _points(points) -> dict[str, list[tuple[float, float, float, bool]]]:
+    groups: dict[str, list[tuple[float, float, float, bool]]] = {}
     for p, c, m in _scored(points):
         others = ", ".join(f"{k}={v}" for k, v in p.overrides.items() if not k.startswith("compression"))
         groups.setdefault(others or "all", []).append(
-            (c["bytes"], m["accuracy_median_pct_R"], 100.0 * m["completeness_observed"], f"{c['codec']}@{c['level']}"))
+            (c["bytes"], m["accuracy_median_pct_R"], 100.0 * m["completeness_observed"], scored_model(p) == "mission"))
     return groups
 
 
 def accuracy_volume_figure(points) -> bytes | None:
-    """Two panels: median accuracy [% R] and observed completeness [%] against bytes sent."""
+    """Two panels: median accuracy [% R] and observed completeness [%] against bytes sent (mission score;
+    hollow markers: runs scored on the exact-pose bound because every SfM model was rejected)."""
     groups = _points(points)
     if not groups:
         return None
@@ -40,9 +51,14 @@ def accuracy_volume_figure(points) -> bytes | None:
     for label, pts in sorted(groups.items()):
         pts.sort()
         x = [p[0] for p in pts]
-        ax_acc.plot(x, [p[1] for p in pts], "o-", ms=4, label=label)
-        ax_comp.plot(x, [p[2] for p in pts], "o-", ms=4, label=label)
-    for ax, ylabel in ((ax_acc, "accuracy, median [% of R]"), (ax_comp, "completeness of the observed surface [%]")):
+        for ax, k in ((ax_acc, 1), (ax_comp, 2)):
+            line, = ax.plot(x, [p[k] for p in pts], "-", label=label)
+            mission = [p for p in pts if p[3]]
+            other = [p for p in pts if not p[3]]
+            ax.plot([p[0] for p in mission], [p[k] for p in mission], "o", ms=4, color=line.get_color())
+            ax.plot([p[0] for p in other], [p[k] for p in other], "o", ms=5, mfc="none", color=line.get_color(),
+                    label="bound (no SfM model)" if other and k == 2 else None)
+    for ax, ylabel in ((ax_acc, "accuracy, median [% of R] (mission score)"), (ax_comp, "completeness of the observed surface [%]")):
         ax.set_xscale("log")
         ax.set_xlabel("data volume sent [bytes]")
         ax.set_ylabel(ylabel)
@@ -53,6 +69,7 @@ def accuracy_volume_figure(points) -> bytes | None:
 
 
 def study_rows(points) -> list[list]:
-    """Table rows: run, parameters, bytes sent, accuracy, completeness, F-score."""
-    return [[p.run_id, p.label, f"{c['bytes']:,}", f"{m['accuracy_median_pct_R']:.3f}",
-             f"{100 * m['completeness_observed']:.1f}", f"{m['fscore']:.3f}"] for p, c, m in _scored(points)]
+    """Table rows: run, parameters, scored model, bytes sent, accuracy, completeness, F-score (observed, all)."""
+    return [[p.run_id, p.label, scored_model(p), f"{c['bytes']:,}", f"{m['accuracy_median_pct_R']:.3f}",
+             f"{100 * m['completeness_observed']:.1f}", f"{m['fscore']:.3f}", f"{m.get('fscore_all', float('nan')):.3f}"]
+            for p, c, m in _scored(points)]

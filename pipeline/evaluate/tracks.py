@@ -54,8 +54,18 @@ def from_tracks(src_dir: Path, ref_dir: Path, rounds: int = 6) -> dict | None:
     a, b = common_points(src_dir, ref_dir)
     if len(a) < 6:
         return None
+    return mirror_check(a, b, rounds)
+
+
+def mirror_check(a: np.ndarray, b: np.ndarray, rounds: int = 6) -> dict:
+    """Robust similarity b ~ s A a + T between corresponding points, and whether ``a`` is a mirror image.
+
+    A depth-reversed (mirror) model -- the weak-perspective ambiguity of a narrow field of view -- fits
+    the reference far better with a reflection than with any rotation: ``mirrored`` when the reflected
+    fit's median residual is below half the proper one. Any reflection will do (a reflection composed
+    with a rotation is every other reflection), so the model's z is negated.
+    """
     s, A, T, resid, keep = _robust(a, b, rounds)
-    # a depth-reversed (mirror) model fits far better with a reflection: the weak-perspective ambiguity
     mirror = _robust(a * np.array([1.0, 1.0, -1.0]), b, rounds)
     mirror_median = float(np.median(mirror[3][mirror[4]]))
     proper_median = float(np.median(resid[keep]))

@@ -361,7 +361,7 @@ class Evaluation(Section):
     tolerance: number(gt=0, le=1) = Field(0.01, description="Distance threshold tau as a fraction of the body radius.")
     sample_points: integer(ge=100, le=100_000_000) = Field(
         200_000, description="Area-uniform samples on the truth (and on the reconstructed mesh).")
-    icp: bool = Field(True, description="Refine the camera-based alignment by ICP on the surface.")
+    icp: bool = Field(True, description="Compute the shape score: a rigid (never scaled) ICP fit of each model to the truth.")
     visibility_raster: integer(ge=32, le=4096) = Field(
         256, description="Raster size of the occlusion and shadow tests (pixels across the body).")
     seed: integer(ge=0) = 0

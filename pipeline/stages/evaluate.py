@@ -33,7 +33,7 @@ class EvaluateStage(Stage):
 
     name = "evaluate"
     title = "Evaluation against the truth"
-    STAGE_VERSION = 3
+    STAGE_VERSION = 4  # 4: mission / shape / bound scores, scored_model, fscore_all
     depends_on = ("scene", "reconstruct")
     outputs = {
         RECON_ERROR: "the chosen mesh (or its points) in the body frame [m], per-vertex error_m: signed distance "
@@ -46,8 +46,11 @@ class EvaluateStage(Stage):
 
     def params(self, model) -> dict:
         inst = section_params(model.instrument)
+        nav = model.navigation
         return {"evaluation": section_params(model.evaluation),
-                "camera": {k: inst[k] for k in ("width", "height", "pixel_pitch", "focal_length")}}
+                "camera": {k: inst[k] for k in ("width", "height", "pixel_pitch", "focal_length")},
+                # the knowledge that places the mission score (none: the simulated poses)
+                "navigation": section_params(nav) if nav.enabled else None}
 
     def run(self, ctx: StageContext, folder: Path, items) -> dict:
         recon = ctx.upstream["reconstruct"].result
@@ -57,12 +60,24 @@ class EvaluateStage(Stage):
             return {"enabled": False, "reason": "no reconstruction to evaluate"}
         return self._evaluate(ctx, folder, recon)
 
+    def _known_poses(self, ctx: StageContext, scene: dict):
+        """Camera poses (all frames) as the mission knows them, and a phrase saying where they come from."""
+        nav = ctx.model.navigation
+        if nav.enabled:
+            from ..scene.navigation import knowledge
+
+            k = knowledge(scene, nav)
+            return k.R_cam_from_body, k.cam_pos_body_m, "navigation knowledge ([navigation])"
+        return (scene["R_cam_from_body"], scene["cam_pos_body_m"],
+                "the simulated camera poses (the project has no [navigation]: perfect pose knowledge assumed)")
+
     def _evaluate(self, ctx: StageContext, folder: Path, recon: dict) -> dict:
         import numpy as np
 
-        from ..evaluate import align, metrics, visibility
+        from ..evaluate import align, metrics, scores, visibility
         from ..evaluate.distance import MeshDistance
         from ..evaluate.figures import error_histogram
+        from ..evaluate.tracks import from_tracks
         from ..reconstruct.frames import Intrinsics
 
         cfg = ctx.model.evaluation
@@ -77,9 +92,13 @@ class EvaluateStage(Stage):
         ctx.progress.message(self.name, "observed surface (occlusion and shadow)")
         observed, seen = visibility.observed(samples, normals, scene, frames, Intrinsics.from_instrument(ctx.model.instrument),
                                              cfg.visibility_raster)
+        R_known, c_known, placement = self._known_poses(ctx, scene)
         timings = {"truth_s": time.monotonic() - started}
         recon_entry = ctx.upstream["reconstruct"]
-        candidates, transforms, distances, sparse_signed = {}, {}, {}, {}
+        ref_dir = recon_entry.file(recon["reference"]) if recon.get("reference") else None
+        measure = lambda verts, faces, seed=cfg.seed + 1: scores.measure(  # noqa: E731
+            verts, faces, truth, samples, observed, radius, tau, cfg.sample_points, seed)
+        candidates, placed, series = {}, {}, []
         for cand in recon["candidates"]:
             if cand["status"] != "ok":
                 continue
@@ -88,106 +107,133 @@ class EvaluateStage(Stage):
             t0 = time.monotonic()
             cand_dir = recon_entry.file(cand["folder"])
             arrays = dict(np.load(cand_dir / MODEL))
-            ref = recon_entry.file(recon["reference"]) if recon.get("reference") else None
-            s, A, T, info, cam_sim = self._align(arrays, scene, truth, cand_dir, ref, radius)
-            pts = align.apply(s, A, T, arrays["points"])
-            signed = truth.signed(pts, exact_below=0.1 * radius)
-            comp = metrics.nearest_point_distance(samples, pts)
-            candidates[cand["name"]] = {
-                "metrics": metrics.scores(np.abs(signed), signed, comp, observed, radius, tau),
-                "alignment": _alignment_json(s, A, T, info),
-                "cameras": align.camera_errors(*cam_sim, arrays["R"], arrays["centres"],
-                                               scene["R_cam_from_body"][arrays["frames"]],
-                                               scene["cam_pos_body_m"][arrays["frames"]]),
-                "seconds": time.monotonic() - t0}
-            transforms[cand["name"]], distances[f"{cand['name']} (sparse)"] = (s, A, T), np.abs(signed)
-            sparse_signed[cand["name"]] = (pts, signed)
+            f = arrays["frames"]
+            mission = scores.mission_placement(arrays["R"], arrays["centres"], R_known[f], c_known[f])
+            pts = align.apply(*mission, arrays["points"])
+            m_metrics, m_signed = measure(pts, None)
+            info, starts = {"placement": placement}, {}
+            if ref_dir is not None and ref_dir != cand_dir:
+                tracks = from_tracks(cand_dir, ref_dir)
+                if tracks is not None:  # a start of the shape fit, and the mirror test
+                    sim = (tracks.pop("s"), tracks.pop("A"), tracks.pop("T"))
+                    starts["tracks"] = scores.start_from_similarity(mission, sim, arrays["points"])
+                    info["tracks"] = tracks
+            entry = {"metrics": m_metrics, "alignment": _alignment_json(*mission, info),
+                     "mirrored": bool(info.get("tracks", {}).get("mirrored", False)),
+                     "cameras": align.camera_errors(*mission, arrays["R"], arrays["centres"],
+                                                    scene["R_cam_from_body"][f], scene["cam_pos_body_m"][f])}
+            series.append((f"{cand['name']} sparse, mission", np.abs(m_signed), cand["name"]))
+            motion = (np.eye(3), np.zeros(3))
+            if cfg.icp:
+                dR, dt, fit = scores.shape_fit(pts, truth, radius, starts, seed=cfg.seed)
+                entry["shape"], s_signed = measure(pts @ dR.T + dt, None)
+                entry["shape_fit"], motion = fit, (dR, dt)
+                series.append((f"{cand['name']} sparse, shape", np.abs(s_signed), cand["name"]))
+            entry["seconds"] = time.monotonic() - t0
+            candidates[cand["name"]], placed[cand["name"]] = entry, (mission, motion, pts, arrays["points"])
         chosen = recon["chosen"]
+        how = scores.choice(recon["candidates"], chosen, recon.get("reference"),
+                            {name: c["mirrored"] for name, c in candidates.items()})
+        rejected = set(how["rejected"])
+        series = [(label, d, name in rejected) for label, d, name in series]
         notes = [f"Model '{name}' is depth-reversed (a mirror image of the body; track residual "
                  f"{c['alignment']['tracks']['residual_median_m']:.1f} m, mirrored "
                  f"{c['alignment']['tracks']['mirror_residual_median_m']:.1f} m): the weak-perspective ambiguity "
                  "of a narrow field of view. Its scores are those of a wrong shape."
-                 for name, c in candidates.items() if c["alignment"].get("tracks", {}).get("mirrored")]
-        result = {"diagnoses": notes, "enabled": True, "radius_m": radius, "tau_m": tau, "tolerance": cfg.tolerance, "chosen": chosen,
+                 for name, c in candidates.items() if c["mirrored"]]
+        t0 = time.monotonic()
+        bound = self._bound(recon_entry, recon, candidates, measure)
+        timings["bound_s"] = time.monotonic() - t0
+        scored = how["scored_model"]
+        ch = candidates[chosen]
+        sc = {scores.MISSION: {"model": chosen, "placement": placement,
+                               "sparse": ch["metrics"] if scored != scores.BOUND else None},
+              scores.SHAPE: {"model": chosen, "sparse": ch.get("shape"), "sparse_fit": ch.get("shape_fit")},
+              scores.BOUND: {"model": bound[0], "label": scores.BOUND_LABEL, "sparse": bound[1]}}
+        if scored == scores.BOUND:
+            sc[scores.MISSION]["note"] = "no mission model: every SfM model was rejected"
+        result = {"diagnoses": notes, "enabled": True, "radius_m": radius, "tau_m": tau, "tolerance": cfg.tolerance,
+                  "chosen": chosen, "scored_model": scored, "choice": how, "placement": placement,
                   "observed_fraction": float(observed.mean()), "seen_fraction": float(seen.mean()),
-                  "candidates": candidates, "sparse": candidates[chosen]["metrics"],
-                  "cameras": candidates[chosen]["cameras"], "alignment": candidates[chosen]["alignment"]}
+                  "candidates": candidates, "cameras": ch["cameras"], "alignment": ch["alignment"]}
+        result["sparse"] = bound[1] if scored == scores.BOUND else ch["metrics"]
         mesh_file = recon_entry.file(MESH)
         t0 = time.monotonic()
         if mesh_file.exists():
             ctx.progress.message(self.name, "scoring the mesh")
-            result.update(self._mesh(ctx, folder, mesh_file, transforms[chosen], truth, truth_v, truth_f, samples,
-                                     observed, radius, tau, distances, scene, frames))
+            mesh = self._mesh(ctx, folder, mesh_file, placed[chosen], scored == scores.BOUND, truth, truth_v, truth_f,
+                              samples, observed, tau, radius, measure, scene, frames, series)
+            sc[scores.BOUND if scored == scores.BOUND else scores.MISSION]["mesh"] = mesh["headline"]
+            sc[scores.SHAPE].update(mesh=mesh["shape"], mesh_fit=mesh["shape_fit"])
+            result.update(mesh=mesh["headline"], mesh_icp=mesh["shape_fit"], mesh_vertices=mesh["vertices"],
+                          mesh_faces=mesh["faces"])
             result["metrics"] = result["mesh"]
         else:
-            pts, signed = sparse_signed[chosen]  # model.npz is a copy of the chosen candidate's
+            _, _, pts, raw = placed[chosen]
+            if scored == scores.BOUND:  # the exact-pose model as it is (its cameras are the simulated ones)
+                pts = raw
+            signed = truth.signed(pts, exact_below=0.1 * radius)
             self._write_overlays(ctx, folder, pts, None, signed, truth_v, truth_f, samples, observed,
                                  metrics.nearest_point_distance(truth_v, pts), tau, scene, frames)
             result["metrics"] = result["sparse"]
+        result["scores"] = sc
         timings["mesh_s"] = time.monotonic() - t0
-        (folder / ERRORS).write_bytes(error_histogram(distances, radius, tau))
+        (folder / ERRORS).write_bytes(error_histogram(series, radius, tau))
         result["timings_s"] = {**timings, "total_s": time.monotonic() - started}
         return result
 
-    def _align(self, arrays, scene, truth, cand_dir: Path, ref_dir: Path | None, radius: float):
-        """The better of two similarities by the median point-to-truth distance (an evaluation may use
-        the truth): from the camera orientations and centres, and through tracks shared with the exact-pose
-        triangulation (:mod:`pipeline.evaluate.tracks`). Camera errors always use the camera-based one: a
-        structure-based similarity good to 1 % in scale moves cameras 20 km away by 200 m. Under weak perspective the SfM cameras can be off
-        by hundreds of metres while the structure is accurate; the camera-based result is always reported.
-        Sparse points are not ICP-refined: on a few hundred noisy points ICP drifted 0.6 deg and 200 m away
-        from the exact alignment of the known-poses model; meshes are."""
+    def _bound(self, recon_entry, recon: dict, candidates: dict, measure) -> tuple[str | None, dict | None]:
+        """(name, sparse metrics) of the exact-pose triangulation, in the body frame as it is."""
         import numpy as np
 
-        from ..evaluate import align
-        from ..evaluate.tracks import from_tracks
+        ref = recon.get("reference")
+        if not ref:
+            return None, None
+        cand = next((c for c in recon["candidates"] if c.get("folder") == ref and c["status"] == "ok"), None)
+        if cand is not None:
+            points, name = np.load(recon_entry.file(ref) / MODEL)["points"], cand["name"]
+        else:
+            import pycolmap
 
-        R_body = scene["R_cam_from_body"][arrays["frames"]]
-        c_body = scene["cam_pos_body_m"][arrays["frames"]]
-        options = {"cameras": align.from_cameras(arrays["R"], arrays["centres"], R_body, c_body)}
-        info: dict = {"icp": None}
-        if ref_dir is not None and ref_dir != cand_dir:
-            tracks = from_tracks(cand_dir, ref_dir)
-            if tracks is not None:
-                options["tracks"] = (tracks.pop("s"), tracks.pop("A"), tracks.pop("T"))
-                info["tracks"] = tracks
-        # beyond 0.1 R a distance may be up to one truth edge long: enough to rank alignments that far off
-        medians = {name: float(np.median(truth.query(align.apply(*sim, arrays["points"]), exact_below=0.1 * radius)[0]))
-                   for name, sim in options.items()}
-        method = min(medians, key=medians.get)
-        info.update(method=method, median_m_by_method=medians)
-        return (*options[method], info, options["cameras"])
+            rec = pycolmap.Reconstruction(str(recon_entry.file(ref)))
+            points = np.array([p.xyz for p in rec.points3D.values()], dtype=np.float64).reshape(-1, 3)
+            name = "exact-pose triangulation"
+        if len(points) == 0:
+            return name, None
+        return name, measure(points, None)[0]
 
-    def _mesh(self, ctx, folder, mesh_file, transform, truth, truth_v, truth_f, samples, observed, radius, tau,
-              distances, scene, frames) -> dict:
+    def _mesh(self, ctx, folder, mesh_file, placed, is_bound: bool, truth, truth_v, truth_f, samples, observed, tau,
+              radius, measure, scene, frames, series) -> dict:
+        """The chosen mesh placed as its headline score says (mission placement, or as it is for the bound)
+        and after the rigid shape fit (started from the sparse model's fit)."""
         import numpy as np
         import trimesh
 
-        from ..evaluate import align, metrics
+        from ..evaluate import align, metrics, scores
         from ..evaluate.distance import MeshDistance
 
         cfg = ctx.model.evaluation
         mesh = trimesh.load(mesh_file, process=False, force="mesh")
-        s, A, T = transform
-        verts = align.apply(s, A, T, np.asarray(mesh.vertices, float))
+        mission, motion, _, _ = placed
+        raw = np.asarray(mesh.vertices, float)
+        verts = raw if is_bound else align.apply(*mission, raw)
         faces = np.asarray(mesh.faces)
-        rs, _ = metrics.sample_surface(verts, faces, cfg.sample_points, cfg.seed + 1)
-        icp = None
-        if cfg.icp:  # refine on the surface itself (rigid: the scale stays the cameras')
-            s2, A2, T2, icp = align.icp(rs, truth, 1.0, np.eye(3), np.zeros(3), seed=cfg.seed, exact_below=0.05 * radius)
-            verts, rs = align.apply(s2, A2, T2, verts), align.apply(s2, A2, T2, rs)
-            icp.update(rotation_deg=float(np.degrees(align.rotation_angle(A2))), translation_m=float(np.linalg.norm(T2)))
-        signed = truth.signed(rs, exact_below=0.1 * radius)
+        headline, signed = measure(verts, faces)
+        label = "mesh, bound" if is_bound else "mesh, mission"
+        series.append((label, np.abs(signed), False))
+        shape, fit = None, None
+        if cfg.icp:
+            rs, _ = metrics.sample_surface(verts, faces, cfg.sample_points, cfg.seed + 1)
+            starts = {} if is_bound else {"sparse shape fit": motion}
+            dR, dt, fit = scores.shape_fit(rs, truth, radius, starts, seed=cfg.seed)
+            shape, s_signed = measure(verts @ dR.T + dt, faces)
+            series.append(("mesh, shape", np.abs(s_signed), False))
         recon = MeshDistance(verts, faces)
-        comp = np.empty(len(samples))  # exact where observed; elsewhere only "beyond tau" must be right
-        comp[observed] = recon.query(samples[observed], exact_below=0.1 * radius)[0]
-        comp[~observed] = recon.query(samples[~observed], exact_below=2.0 * tau)[0]
-        distances["mesh"] = np.abs(signed)
         vertex_err = truth.signed(verts, exact_below=0.1 * radius)
         self._write_overlays(ctx, folder, verts, faces, vertex_err, truth_v, truth_f, samples, observed,
                              recon.query(truth_v, exact_below=2.0 * tau)[0], tau, scene, frames)
-        return {"mesh": metrics.scores(np.abs(signed), signed, comp, observed, radius, tau), "mesh_icp": icp,
-                "mesh_vertices": int(len(verts)), "mesh_faces": int(len(faces))}
+        return {"headline": headline, "shape": shape, "shape_fit": fit, "vertices": int(len(verts)),
+                "faces": int(len(faces))}
 
     def _write_overlays(self, ctx, folder, verts, faces, vertex_err, truth_v, truth_f, samples, observed,
                         truth_dist, tau, scene, frames) -> None:
@@ -207,30 +253,44 @@ class EvaluateStage(Stage):
                              scene["cam_pos_body_m"][ca], seed=ctx.model.evaluation.seed)
         (folder / OVERLAY).write_bytes(png)
 
+    def headline(self, ctx: StageContext, entry) -> list[tuple[str, str]]:
+        """The report's first table: mission / shape / bound side by side, and how the model was chosen."""
+        r = entry.result
+        if not r.get("enabled"):
+            return []
+        return [("Scores: mission / shape / bound", headline_html(r))]
+
     def report(self, ctx: StageContext, entry) -> list[tuple[str, str]]:
         r = entry.result
         if not r.get("enabled"):
             return [(self.title, f"<p>Not evaluated: {rep.escape(r.get('reason', ''))}.</p>")]
         body = f"<p>R (volume-equivalent radius) = {r['radius_m']:.2f} m, tau = {r['tolerance'] * 100:g} % R = " \
-               f"{r['tau_m']:.3f} m; observed (lit and seen) share of the surface: {100 * r['observed_fraction']:.1f} %.</p>"
+               f"{r['tau_m']:.3f} m; observed (lit and seen) share of the surface: {100 * r['observed_fraction']:.1f} %. " \
+               f"Mission placement: by each model's cameras against {rep.escape(r.get('placement', ''))}.</p>"
+        body += headline_html(r)
+        rejected = r.get("choice", {}).get("rejected", {})
         rows = []
-        sets = [(f"{name} (sparse)", c["metrics"]) for name, c in r["candidates"].items()]
-        if "mesh" in r:
-            sets.append((f"{r['chosen']} mesh", r["mesh"]))
-        for label, m in sets:
-            rows.append([label, f"{m['accuracy_median_m']:.3f} ({m['accuracy_median_pct_R']:.2f} %)",
-                         f"{m['accuracy_p95_m']:.3f} ({m['accuracy_p95_pct_R']:.2f} %)",
-                         f"{100 * m['completeness_observed']:.1f}", f"{100 * m['completeness_all']:.1f}",
-                         f"{m['fscore']:.3f}", f"{m['chamfer_m']:.3f}", f"{m['hausdorff_m']:.2f}"])
-        body += rep.table(["reconstruction", "accuracy median [m] (% R)", "accuracy p95 [m] (% R)",
-                           "completeness observed [%]", "completeness all [%]", "F-score", "chamfer [m]",
-                           "Hausdorff [m]"], rows, (3, 4, 5, 6, 7))
-        cam_rows = [[name, f"{c['cameras']['position_error_m_mean']:.2f}", f"{c['cameras']['rotation_error_deg_mean']:.4f}",
-                     f"{c['alignment']['scale']:.5g}", c["alignment"].get("method", ""),
-                     ", ".join(f"{k} {v:.2f}" for k, v in c["alignment"].get("median_m_by_method", {}).items())]
-                    for name, c in r["candidates"].items()]
-        body += rep.table(["candidate", "camera position error mean [m]", "rotation error mean [deg]",
-                           "alignment scale", "alignment used", "median distance by alignment [m]"], cam_rows, (1, 2, 3))
+        for name, c in r["candidates"].items():
+            m, sh, fit = c["metrics"], c.get("shape"), c.get("shape_fit") or {}
+            state = "chosen" if name == r["chosen"] else (f"rejected: {rejected[name]}" if name in rejected else "")
+            rows.append([f"{name} (sparse)", state, _m_pct(m, "accuracy_median"), _m_pct(m, "accuracy_p95"),
+                         f"{100 * m['completeness_observed']:.1f}", f"{m['fscore']:.3f}", f"{m['fscore_all']:.3f}",
+                         _m_pct(sh, "accuracy_median") if sh else "–", f"{sh['fscore']:.3f}" if sh else "–",
+                         f"{fit['shift_m']:.2f} / {fit['rotation_deg']:.3f}" if fit else "–",
+                         f"{m['chamfer_m']:.3f}", f"{m['hausdorff_m']:.2f}"])
+        body += rep.table(["reconstruction", "state", "mission: accuracy median [m] (% R)", "mission: p95 [m] (% R)",
+                           "completeness observed [%]", "F observed", "F whole surface",
+                           "shape: accuracy median [m] (% R)", "shape: F observed", "shape fit: shift [m] / rotation [deg]",
+                           "chamfer [m]", "Hausdorff [m]"], rows, (4, 5, 6, 8, 10, 11))
+        cam_rows = []
+        for name, c in r["candidates"].items():
+            tr = c["alignment"].get("tracks") or {}
+            cam_rows.append([name, f"{c['cameras']['position_error_m_mean']:.2f}",
+                             f"{c['cameras']['rotation_error_deg_mean']:.4f}", f"{c['alignment']['scale']:.5g}",
+                             f"{tr['residual_median_m']:.2f} / {tr['mirror_residual_median_m']:.2f}" if tr else "–",
+                             "yes" if c.get("mirrored") else "no"])
+        body += rep.table(["candidate", "camera position error mean [m] (mission placement)", "rotation error mean [deg]",
+                           "placement scale", "tracks residual proper / mirrored [m]", "mirror image"], cam_rows, (1, 2, 3))
         for line in r.get("diagnoses", []):
             body += f"<p class='warn'>{rep.escape(line)}</p>"
         for name in (OVERLAY, ERRORS):
@@ -246,17 +306,59 @@ class EvaluateStage(Stage):
         rows = study_rows(points)
         if not rows:
             return []
-        return [("Reconstruction against data volume", rep.table(
-            ["run", "parameters", "bytes sent", "accuracy median [% R]", "completeness observed [%]", "F-score"],
-            rows, (2, 3, 4, 5)) + rep.img_tag(accuracy_volume_figure(points), "accuracy against data volume"))]
+        note = ("<p>Runs are compared on the <b>mission</b> score (the chosen model placed by its own cameras, "
+                "no fit to the truth); 'scored model' says when a run fell back to the exact-pose bound.</p>")
+        return [("Reconstruction against data volume", note + rep.table(
+            ["run", "parameters", "scored model", "bytes sent", "accuracy median [% R]",
+             "completeness observed [%]", "F observed", "F whole surface"],
+            rows, (3, 4, 5, 6, 7)) + rep.img_tag(accuracy_volume_figure(points), "accuracy against data volume"))]
 
     def summary(self, entry) -> dict:
         r = entry.result
         if not r.get("enabled"):
             return dict(r)
-        return {"chosen": r["chosen"], "radius_m": r["radius_m"], "tau_m": r["tau_m"], "metrics": r["metrics"],
-                "sparse": r["sparse"], "mesh": r.get("mesh"),
+        return {"chosen": r["chosen"], "scored_model": r["scored_model"], "how_chosen": r["choice"]["how"],
+                "mirrored": r["choice"]["mirrored"], "placement": r["placement"],
+                "radius_m": r["radius_m"], "tau_m": r["tau_m"], "observed_fraction": r["observed_fraction"],
+                "metrics": r["metrics"], "sparse": r["sparse"], "mesh": r.get("mesh"), "scores": r["scores"],
                 "camera_position_error_m_mean": r["cameras"]["position_error_m_mean"]}
+
+
+def _m_pct(m: dict | None, key: str) -> str:
+    return "–" if not m else f"{m[key + '_m']:.3f} ({m[key + '_pct_R']:.2f} %)"
+
+
+def headline_html(r: dict) -> str:
+    """How the scored model was chosen (first), then mission / shape / bound side by side, mesh and sparse."""
+    from ..evaluate.scores import BOUND, BOUND_LABEL, DESCRIPTIONS, MISSION, SCORES, SHAPE
+
+    choice = r["choice"]
+    cls = "" if choice["scored_model"] == MISSION and not choice["mirrored"] else " class='warn'"
+    body = (f"<p{cls}><b>Scored model: {rep.escape(r['chosen'])} ({rep.escape(choice['scored_model'])})</b>: "
+            f"{rep.escape(choice['how'])}.</p>")
+    rows = []
+    for product in ("mesh", "sparse"):
+        cells = {score: r["scores"][score].get(product) for score in SCORES}
+        if all(m is None for m in cells.values()):
+            continue
+        col = lambda fn: [fn(cells[score], score) if cells[score] is not None else "–" for score in SCORES]  # noqa: E731
+        rows.append([rep.Raw(f"<b>{product}</b>: model")] + col(lambda m, score: r["scores"][score]["model"]))
+        rows.append([f"{product}: accuracy median [m] (% R)"] + col(lambda m, score: _m_pct(m, "accuracy_median")))
+        rows.append([f"{product}: accuracy p95 [m] (% R)"] + col(lambda m, score: _m_pct(m, "accuracy_p95")))
+        rows.append([f"{product}: completeness observed [%]"] + col(lambda m, score: f"{100 * m['completeness_observed']:.1f}"))
+        rows.append([f"{product}: F observed"] + col(lambda m, score: f"{m['fscore']:.3f}"))
+        rows.append([f"{product}: F whole surface"] + col(lambda m, score: f"{m['fscore_all']:.3f}"))
+        fit = r["scores"][SHAPE].get(f"{product}_fit") or {}
+        rows.append([f"{product}: placement"] + [
+            f"its cameras against {r['scores'][MISSION]['placement']}" if cells[MISSION] is not None
+            else r["scores"][MISSION].get("note", "–"),
+            f"the fit moved it {fit['shift_m']:.2f} m and {fit['rotation_deg']:.3f} deg" if fit else "–",
+            BOUND_LABEL if cells[BOUND] is not None else "–"])
+    body += rep.table(["", "mission (the headline)", "shape", "bound"], rows)
+    body += (f"<p>Observed surface (lit and seen in at least one frame): {100 * r['observed_fraction']:.1f} % of the "
+             f"body; F observed uses the completeness of that part, F whole surface that of the whole body. "
+             f"mission: {DESCRIPTIONS[MISSION]}; shape: {DESCRIPTIONS[SHAPE]}; bound: {DESCRIPTIONS[BOUND]}.</p>")
+    return body
 
 
 def _alignment_json(s, A, T, info) -> dict:
