@@ -1,16 +1,24 @@
-"""Exact point-to-triangle distances to a mesh (not vertex-to-vertex), vectorised with NumPy.
+"""Exact point-to-triangle distances to a mesh (not vertex-to-vertex).
 
 The closest point on one triangle follows Ericson, *Real-Time Collision Detection* (2005), 5.1.5
-(Voronoi regions of vertices, edges and face). The closest triangle is found with a k-d tree on
-triangle centroids and a bound that makes the answer exact: a triangle whose centroid is at distance D
-from the query and whose vertices lie within r of its centroid is at least D - r away. Faces are grouped
-by r (classes a factor of 4 apart) so one large face does not loosen the bound for all others; a query
-whose k nearest centroids do not prove the minimum falls back to a ball query of radius d* + r.
+(Voronoi regions of vertices, edges and face). Two methods find the closest triangle, both exact:
+
+``"bvh"`` (default)
+    A bounding-volume hierarchy over the faces, queried by compiled Numba code on all cores
+    (:mod:`pipeline.evaluate.distance_kernels`): boxes are lower bounds, so the pruning loses nothing.
+``"kdtree"``
+    NumPy only: a k-d tree on triangle centroids and a bound that makes the answer exact: a triangle
+    whose centroid is at distance D from the query and whose vertices lie within r of its centroid is at
+    least D - r away. Faces are grouped by r (classes a factor of 4 apart) so one large face does not
+    loosen the bound for all others; a query whose k nearest centroids do not prove the minimum widens
+    its search. Kept as the independent reference of ``benchmarks/bench_distance.py`` and the tests.
 """
 
 from __future__ import annotations
 
 import numpy as np
+
+from ..cpus import usable_cpus
 
 CHUNK = 20_000
 
@@ -59,20 +67,37 @@ class MeshDistance:
     ----------
     vertices : (n, 3) float64 array [m]
     faces : (m, 3) int array
+    k : int
+        Nearest centroids tried first by the ``"kdtree"`` method.
+    method : {"bvh", "kdtree"}
+        How the closest face is found (both exact; see the module docstring).
     """
 
-    def __init__(self, vertices: np.ndarray, faces: np.ndarray, k: int = 8):
-        from scipy.spatial import cKDTree
+    METHODS = ("bvh", "kdtree")
 
-        self.vertices = np.asarray(vertices, np.float64)
-        self.faces = np.asarray(faces, np.int64)
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray, k: int = 8, method: str = "bvh"):
+        if method not in self.METHODS:
+            raise ValueError(f"unknown distance method {method!r}; choose one of {self.METHODS}")
+        self.method = method
+        self.vertices = np.ascontiguousarray(vertices, np.float64)
+        self.faces = np.ascontiguousarray(faces, np.int64)
         tri = self.vertices[self.faces]
-        self.centroids = tri.mean(axis=1)
-        radius = np.linalg.norm(tri - self.centroids[:, None, :], axis=2).max(axis=1)
         self.edge_max = float(np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2).max()) if len(tri) else 0.0
         self._vtree = None
         normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
         self.normals = normals / np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-300)
+        if method == "bvh":
+            from . import distance_kernels
+
+            self._bvh = distance_kernels.build(self.vertices, self.faces)
+        else:
+            self._build_kdtree(tri, k)
+
+    def _build_kdtree(self, tri: np.ndarray, k: int) -> None:
+        from scipy.spatial import cKDTree
+
+        self.centroids = tri.mean(axis=1)
+        radius = np.linalg.norm(tri - self.centroids[:, None, :], axis=2).max(axis=1)
         base = max(float(np.median(radius)), 1e-300)
         cls = np.maximum(0, np.ceil(np.log(np.maximum(radius, base) / base) / np.log(4.0))).astype(int)
         self.groups = []
@@ -143,6 +168,31 @@ class MeshDistance:
 
     def _query_exact(self, points, best_d, best_q, best_f) -> None:
         """Fill the best distance, point and face of each point (exact)."""
+        if self.method == "bvh":
+            from . import distance_kernels
+
+            if len(points) and len(self.faces):
+                order, lo, hi, first_leaf = self._bvh
+                # queries in Z-order: neighbours walk the same nodes one after another (2x on 20k points)
+                z = np.argsort(distance_kernels._morton(points), kind="stable")
+                pts = np.ascontiguousarray(points[z])
+                d, q, f = np.empty(len(points)), np.empty((len(points), 3)), np.empty(len(points), np.int64)
+
+                def part(sl: slice) -> None:  # the kernel releases the GIL: one contiguous share per thread
+                    distance_kernels.query(pts[sl], self.vertices, self.faces, order, lo, hi, first_leaf,
+                                           distance_kernels.LEAF, d[sl], q[sl], f[sl])
+
+                threads = min(usable_cpus(), max(1, len(pts) // 2000))
+                if threads > 1:
+                    from concurrent.futures import ThreadPoolExecutor
+
+                    bounds = np.linspace(0, len(pts), threads + 1).astype(int)
+                    with ThreadPoolExecutor(threads) as pool:
+                        list(pool.map(part, [slice(a, b) for a, b in zip(bounds[:-1], bounds[1:])]))
+                else:
+                    part(slice(None))
+                best_d[z], best_q[z], best_f[z] = d, q, f
+            return
         n = len(points)
         for start in range(0, n, CHUNK):
             sl = slice(start, min(n, start + CHUNK))
