@@ -20,6 +20,7 @@ from PySide6.QtCore import QObject, Qt, Signal
 from PySide6.QtWidgets import (QHBoxLayout, QLabel, QLineEdit, QPlainTextEdit, QProgressBar, QPushButton, QSpinBox, QSplitter,
                                QTableWidget, QTableWidgetItem, QVBoxLayout, QWidget)
 
+from pipeline.cpus import usable_cpus
 from pipeline.jobs import CancelToken, Cancelled, Progress
 
 
@@ -200,7 +201,7 @@ class JobsPanel(QWidget):
         self.retry_button.setEnabled(False)
         self.workers = QSpinBox()
         self.workers.setRange(1, max(1, os.cpu_count() or 1))
-        self.workers.setValue(min(2, os.cpu_count() or 1))
+        self.workers.setValue(usable_cpus())  # as the batch mode's --jobs default
         self.workers.setPrefix("workers ")
         self.scheduler = QLineEdit()
         self.scheduler.setPlaceholderText("local executor (or tcp://HOST:8786, local-cluster:N)")

@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 
 from . import __version__
+from .cpus import usable_cpus
 
 EXIT_OK, EXIT_INVALID, EXIT_STAGE_FAILED, EXIT_CANCELLED = 0, 2, 3, 130
 
@@ -55,8 +56,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--stages", metavar="LIST",
                         help="comma-separated stages to run (their upstream stages run or come from the cache)")
     parser.add_argument("--force", action="store_true", help="recompute the selected stages even when cached")
-    parser.add_argument("--jobs", type=int, default=1, metavar="N",
-                        help="parallel items per stage with the local executor (default 1)")
+    parser.add_argument("--jobs", type=int, default=None, metavar="N",
+                        help="parallel items per stage with the local executor (default: the usable CPUs, "
+                             f"{usable_cpus()} here)")
     parser.add_argument("--executor", choices=["local", "dask"], default=None,
                         help="where tasks run: local (this process, default) or dask (a Dask cluster)")
     parser.add_argument("--scheduler", metavar="ADDRESS",
@@ -118,6 +120,8 @@ def cmd_batch(args, argv: list[str]) -> int:
     if not args.project:
         print("sispo: error: --batch needs a project file", file=sys.stderr)
         return EXIT_INVALID
+    if args.jobs is None:
+        args.jobs = usable_cpus()
     if args.jobs < 1:
         print(f"sispo: error: --jobs = {args.jobs}: expected an integer >= 1", file=sys.stderr)
         return EXIT_INVALID

@@ -102,6 +102,8 @@ def _run_items(stage: Stage, ctx: StageContext, record: StageRecord, force: bool
     size = max(1, stage.chunk_size(ctx))
     chunks = [todo[i:i + size] for i in range(0, len(todo), size)]
     if chunks:
+        # fewer chunks than jobs: each running chunk gets the idle jobs' CPUs as threads (ctx.threads)
+        ctx.concurrency = max(1, min(ctx.concurrency, len(chunks)))
         executor.run_chunks(stage, ctx, chunks, on_done, on_fail)
     record.items_failed = len(failures)
     if failures:
@@ -124,8 +126,9 @@ def run_stage(stage: Stage, project, cache: Cache, upstream: dict[str, Entry], p
     """Run (or reuse) one stage; fills and returns ``record`` with ``entry`` set on success.
 
     ``executor`` (an opened :class:`pipeline.executors.Executor`, chosen by the caller) computes the
-    stage's task units, ``jobs`` of them at once on this host. The executor never changes the key or
-    the result.
+    stage's task units, ``jobs`` of them at once on this host (no more than there are chunks to run; a
+    single unit and the combining step run alone, with every usable CPU). The executor never changes the
+    key or the result.
     """
     record = record if record is not None else StageRecord(stage.name)
     record.upstream = dict(upstream)
@@ -148,6 +151,7 @@ def run_stage(stage: Stage, project, cache: Cache, upstream: dict[str, Entry], p
             else:
                 item_entries = _run_items(stage, ctx, record, force, items, executor)
             token.check()
+            ctx.concurrency = 1  # one unit (or the combining step) runs alone: all usable CPUs are its threads
             record.entry = executor.finalize(stage, ctx, item_entries)
         record.status = "done"
         if items is None:

@@ -16,7 +16,6 @@ of a study at once.
 from __future__ import annotations
 
 import logging
-import os
 import shutil
 import threading
 from dataclasses import dataclass, field
@@ -143,8 +142,10 @@ class StageContext:
 
     @property
     def threads(self) -> int:
-        """CPU threads one task unit may use: this host's CPUs shared by the units running at once."""
-        return max(1, (os.cpu_count() or 1) // max(1, self.concurrency))
+        """CPU threads one task unit may use: this process's usable CPUs shared by the units running at once."""
+        from .cpus import usable_cpus
+
+        return max(1, usable_cpus() // max(1, self.concurrency))
 
     @property
     def state(self) -> Any:

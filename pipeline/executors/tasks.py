@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import copy
 import math
-import os
 import threading
 import time
 import traceback
@@ -112,14 +111,15 @@ def _worker_host() -> str:
 def worker_jobs(workers_on_host: int) -> int:
     """``ctx.concurrency`` for a worker sharing its host with ``workers_on_host`` workers.
 
-    Stages split ``os.cpu_count()`` by ``ctx.concurrency`` (:attr:`pipeline.stage.StageContext.threads`,
-    a render worker's Blender threads); a batch-queue job
-    may own fewer CPUs than the node has, so the share is taken from the CPUs this process may use.
+    Stages split the usable CPUs by ``ctx.concurrency`` (:attr:`pipeline.stage.StageContext.threads`,
+    a render worker's Blender threads); a batch-queue job may own fewer CPUs than the node has, so both
+    the share and the total are the CPUs this process may use (:func:`pipeline.cpus.usable_cpus`).
     """
-    total = os.cpu_count() or 1
-    usable = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else total
+    from ..cpus import usable_cpus
+
+    usable = usable_cpus()
     share = max(1, usable // max(1, workers_on_host))
-    return max(1, math.ceil(total / share))
+    return max(1, math.ceil(usable / share))
 
 
 def _context(spec: TaskSpec):
