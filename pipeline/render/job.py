@@ -13,6 +13,12 @@
   :data:`RENDER_NOISE_1SPP` of the signal (measured on this renderer: 8.5 % RMS vs 256 spp), falling as
   1/sqrt(N); shot noise at the brightest expected signal (I/F = p) is 1/sqrt(e-). The sample count is
   the smallest N with render noise <= ``render.noise_fraction`` x shot noise.
+* Under ``sensor.exposure_mode = "auto"`` the compose stage sets each frame's exposure so that its
+  brightest pixel (before the PSF) collects :data:`AUTO_EXPOSURE_FILL` of the full well. The samples
+  are then planned for that signal, not for the nominal exposure: the brightest pixel is exactly at
+  ``AUTO_EXPOSURE_FILL x full_well`` electrons, and as the render/shot-noise ratio grows as
+  sqrt(signal), every other pixel stays below the target too (:func:`planned_exposure`). The compose
+  stage reports the ratio achieved with the exposures it used (:func:`render_noise_ratio`).
 """
 
 from __future__ import annotations
@@ -36,6 +42,7 @@ SUBPIXEL_PX = 4.0
 ZOOM_TARGET_PX = 24.0
 ZOOM_SIZE_PX = 48
 MAX_AUTO_SAMPLES = 4096
+AUTO_EXPOSURE_FILL = 0.8  # auto exposure: the brightest pixel (before the PSF) at 80 % of the full well
 
 
 def model_albedo(body) -> float:
@@ -45,25 +52,52 @@ def model_albedo(body) -> float:
     return 8.0 * body.albedo if body.reflectance == "lommel_seeliger" else 1.5 * body.albedo
 
 
-def expected_peak_electrons(model, sun_distance_m: float) -> float:
-    """Electrons in a pixel of radiance factor I/F = p (the brightest a lit pixel typically is)."""
+def expected_peak_electrons(model, sun_distance_m: float, exposure_s: float | None = None) -> float:
+    """Electrons in a pixel of radiance factor I/F = p (the brightest a lit pixel typically is) in
+    ``exposure_s`` (default: the nominal ``sampling.exposure``)."""
     from .photometry import pixel_reference_flux
 
     inst = model.instrument
-    return pixel_reference_flux(sun_distance_m, inst) * inst.quantum_efficiency * model.sampling.exposure * model.body.albedo
+    exposure = model.sampling.exposure if exposure_s is None else exposure_s
+    return pixel_reference_flux(sun_distance_m, inst) * inst.quantum_efficiency * exposure * model.body.albedo
+
+
+def planned_exposure(model, sun_distance_m: float) -> float:
+    """The exposure [s] the samples and the star selection are planned for.
+
+    Fixed exposure: ``sampling.exposure``. Auto exposure: the longest the compose stage can choose,
+    i.e. the one putting :data:`AUTO_EXPOSURE_FILL` of the full well into a pixel of I/F = p (the
+    brightest pixel of a lit body is at least that bright: a Lommel-Seeliger surface reaches 2p at the
+    bright limb, a Lambert one 1.5p at the sub-solar point; only a high-phase Lambert view is dimmer).
+    """
+    if model.sensor.exposure_mode != "auto":
+        return model.sampling.exposure
+    nominal = expected_peak_electrons(model, sun_distance_m)
+    return model.sampling.exposure * AUTO_EXPOSURE_FILL * model.sensor.full_well / max(nominal, 1e-30)
+
+
+def render_noise_ratio(samples: int, electrons: float) -> float:
+    """Render noise / shot noise of a pixel collecting ``electrons`` rendered with ``samples`` spp
+    (render noise RENDER_NOISE_1SPP / sqrt(N), shot noise 1 / sqrt(e-), both relative)."""
+    return RENDER_NOISE_1SPP * math.sqrt(max(electrons, 0.0) / max(samples, 1))
 
 
 def auto_samples(model, sun_distance_m: float) -> tuple[int, str]:
     """Samples per pixel keeping render noise below ``noise_fraction`` of the shot noise; and why."""
-    electrons = expected_peak_electrons(model, sun_distance_m)
+    auto = model.sensor.exposure_mode == "auto"
+    electrons = (AUTO_EXPOSURE_FILL * model.sensor.full_well if auto
+                 else expected_peak_electrons(model, sun_distance_m))
     fraction = model.render.noise_fraction
     n = math.ceil(RENDER_NOISE_1SPP**2 * electrons / fraction**2)
     n = int(min(max(n, 1), MAX_AUTO_SAMPLES))
     shot = 1.0 / math.sqrt(max(electrons, 1e-30))
-    why = (f"{n} spp: peak signal {electrons:.0f} e- gives {100 * shot:.2f} % shot noise; render noise "
+    basis = (f"auto exposure puts the brightest pixel at {AUTO_EXPOSURE_FILL:g} x full well = {electrons:.0f} e-"
+             if auto else f"peak signal {electrons:.0f} e- (I/F = p, {1e3 * model.sampling.exposure:.3g} ms)")
+    why = (f"{n} spp: {basis}, {100 * shot:.2f} % shot noise; render noise "
            f"{100 * RENDER_NOISE_1SPP:.1f} %/sqrt(N) kept below {fraction:g} of it")
     if n == MAX_AUTO_SAMPLES:
-        why += f" (capped at {MAX_AUTO_SAMPLES})"
+        why += (f" (capped at {MAX_AUTO_SAMPLES}: ratio {render_noise_ratio(n, electrons):.2f}, above the "
+                f"{fraction:g} asked)")
     return n, why
 
 

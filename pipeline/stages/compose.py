@@ -32,7 +32,7 @@ class ComposeStage(Stage):
 
     name = "compose"
     title = "Compose (sensor model)"
-    STAGE_VERSION = 2
+    STAGE_VERSION = 3  # 3: render-noise/shot-noise ratio and limiting magnitude at the exposure used
     depends_on = ("scene", "render")
     item_outputs = {SCIENCE: "raw science frame [ADU], 16-bit PNG (8-bit when bit_depth <= 8)",
                     EXPECTED: "noise-free expected electrons, float32 EXR, channel Y",
@@ -92,6 +92,13 @@ class ComposeStage(Stage):
             expected = body_rate * exposure
         points = np.zeros_like(expected) if kernel is not None else None  # point sources, blurred once by the kernel
         result: dict = {"exposure_s": exposure}
+        samples = render_entry.result.get("samples", ctx.upstream["render"].result.get("samples"))
+        if samples and peak_rate_known(body_rate):
+            from ..render.job import expected_peak_electrons, render_noise_ratio
+
+            # with the exposure used (auto: the brightest pixel at 0.8 full well), not the nominal one
+            result["render_noise_ratio"] = render_noise_ratio(samples, expected_peak_electrons(m, sun_distance, exposure))
+            result["render_noise_ratio_peak"] = render_noise_ratio(samples, float(body_rate.max()) * exposure)
         zoom = render_entry.result.get("zoom")
         if zoom:  # sub-pixel body: integrated flux deposited at its sub-pixel position
             px = read_exr_layer(render_entry.file(FRAME_EXR))[..., 0].astype(np.float64)
@@ -153,11 +160,23 @@ class ComposeStage(Stage):
         return load_kernel(files["psf_kernel"])
 
     def run(self, ctx: StageContext, folder: Path, items) -> dict:
+        from ..render.photometry import limiting_magnitude
+
         results = [e.result for e in items.values()]
+        m = ctx.model
+        lo, hi = min(r["exposure_s"] for r in results), max(r["exposure_s"] for r in results)
+        ratios = [r["render_noise_ratio"] for r in results if r.get("render_noise_ratio") is not None]
+        peaks = [r["render_noise_ratio_peak"] for r in results if r.get("render_noise_ratio_peak") is not None]
+        lim = [limiting_magnitude(m.instrument, e, diffraction_factor=m.sensor.psf_diffraction_factor) for e in (lo, hi)]
         return {"frames": len(results), "saturated_frames": sum(1 for r in results if r["saturated_px"] > 0),
-                "max_adu": max(r["max_adu"] for r in results), "bit_depth": ctx.model.instrument.bit_depth,
-                "exposure_s_min": min(r["exposure_s"] for r in results),
-                "exposure_s_max": max(r["exposure_s"] for r in results),
+                "max_adu": max(r["max_adu"] for r in results), "bit_depth": m.instrument.bit_depth,
+                "exposure_s_min": lo, "exposure_s_max": hi,
+                "limiting_magnitude_v_min": lim[0], "limiting_magnitude_v_max": lim[1],
+                # render noise / shot noise achieved with the exposures used (I/F = p, and the brightest pixel)
+                "render_noise_ratio_max": max(ratios) if ratios else None,
+                "render_noise_ratio_median": sorted(ratios)[len(ratios) // 2] if ratios else None,
+                "render_noise_ratio_peak_max": max(peaks) if peaks else None,
+                "render_noise_target": m.render.noise_fraction if m.render.samples == "auto" else None,
                 "stars_drawn_mean": sum(r.get("stars_drawn", 0) for r in results) / len(results)}
 
     def report(self, ctx: StageContext, entry) -> list[tuple[str, str]]:
@@ -165,7 +184,11 @@ class ComposeStage(Stage):
         from ..render.images import pick_names, read_exr_layer, strip_png
 
         r = entry.result
-        rows = [["frames", r["frames"]], ["exposure", f"{r['exposure_s_min']:.4g} - {r['exposure_s_max']:.4g} s"],
+        rows = [["frames", r["frames"]], ["exposure", f"{r['exposure_s_min']:.4g} - {r['exposure_s_max']:.4g} s"
+                 + (" (auto: brightest pixel at 0.8 x full well)" if ctx.model.sensor.exposure_mode == "auto" else "")],
+                ["limiting magnitude", _range("V = ", r.get("limiting_magnitude_v_max"), r.get("limiting_magnitude_v_min"))
+                 + " at the exposures used (star centred on a pixel collects 1 e-)"],
+                ["render noise / shot noise", _ratio_text(r, ctx.model.sensor.exposure_mode == "auto")],
                 ["ADC", f"{r['bit_depth']} bit, max {r['max_adu']} ADU, {r['saturated_frames']} frames with saturated pixels"],
                 ["stars drawn", f"{r['stars_drawn_mean']:.1f} per frame on average"]]
         html = rep.table(["quantity", "value"], rows)
@@ -181,6 +204,34 @@ class ComposeStage(Stage):
                                                   read_exr_layer(item.file(EXPECTED), "Y"), name, inst,
                                                   ctx.model.sensor), "calibrated vs raw")
         return [(self.title, html)]
+
+
+def peak_rate_known(body_rate) -> bool:
+    """A frame with body pixels (sub-pixel zoomed frames carry their flux apart and have none)."""
+    return bool(body_rate.size) and float(body_rate.max()) > 0
+
+
+def _range(prefix: str, a, b) -> str:
+    if a is None or b is None:
+        return "not computed (entry from an older version)"
+    return f"{prefix}{a:.2f}" if abs(a - b) < 0.005 else f"{prefix}{min(a, b):.2f} - {max(a, b):.2f}"
+
+
+def _ratio_text(r: dict, auto_exposure: bool) -> str:
+    """The achieved render-noise/shot-noise ratio of the run, against the target of samples = 'auto'
+    (planned at I/F = p for a fixed exposure, at the brightest pixel for an auto exposure)."""
+    from ..render.job import RENDER_NOISE_1SPP
+
+    if r.get("render_noise_ratio_max") is None:
+        return "not computed (no frame with body pixels, or an entry from an older version)"
+    text = (f"{r['render_noise_ratio_max']:.2f} at I/F = p (median frame {r['render_noise_ratio_median']:.2f}), "
+            f"{r['render_noise_ratio_peak_max']:.2f} at the brightest pixel (worst frame); modelled as "
+            f"{100 * RENDER_NOISE_1SPP:.1f} %/sqrt(spp) render noise against the shot noise of the exposure used")
+    target = r.get("render_noise_target")
+    if target is not None:
+        achieved = r["render_noise_ratio_peak_max"] if auto_exposure else r["render_noise_ratio_max"]
+        text += f"; target {target:g}" + (" EXCEEDED" if achieved > target * 1.001 else " met")
+    return text
 
 
 def _preview(noisy, model, arrays, k: int):

@@ -52,7 +52,10 @@ class RenderStage(Stage):
             "surface": {"albedo": body.albedo, "convention": body.albedo_convention, "model": body.reflectance,
                         "roughness": body.roughness, "variation": body.albedo_variation, "seed": body.seed},
             "noise_basis": {"exposure": model.sampling.exposure, "qe": model.instrument.quantum_efficiency,
-                            "aperture": model.instrument.aperture},
+                            "aperture": model.instrument.aperture,
+                            # auto exposure: samples planned for the brightest pixel at 0.8 x full well
+                            **({"auto_exposure_full_well": model.sensor.full_well}
+                               if model.sensor.exposure_mode == "auto" else {})},
         }
 
     def items(self, ctx: StageContext) -> list[str]:
@@ -131,10 +134,15 @@ class RenderStage(Stage):
         engine = ENGINES.get(ctx.model.render.engine)
         check = None
         if ctx.model.render.noise_check and engine.noise_check:
+            import numpy as np
+
+            from ..render.job import planned_exposure
             from ..render.noise_check import measure
 
             ctx.progress.message(self.name, "render noise check")
-            check = measure(prep, frame_arrays(ctx.upstream["scene"]), ctx.model.instrument, ctx.model.sampling.exposure,
+            arrays = frame_arrays(ctx.upstream["scene"])
+            d_sun = float(np.linalg.norm(arrays["body_r_m"][arrays["t_s"].size // 2]))
+            check = measure(prep, arrays, ctx.model.instrument, planned_exposure(ctx.model, d_sun),
                             ctx.model.render.noise_fraction, folder, ctx.token)
         return {
             "noise_check": check,

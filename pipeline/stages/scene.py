@@ -87,6 +87,9 @@ class SceneStage(Stage):
             "instrument": {k: inst[k] for k in ("width", "height", "pixel_pitch", "focal_length", "aperture",
                                                 "wavelength", "quantum_efficiency")},
             "psf_diffraction_factor": model.sensor.psf_diffraction_factor,
+            # auto exposure: stars down to the limiting magnitude of the longest exposure it can choose
+            **({"auto_exposure": {"full_well": model.sensor.full_well, "albedo": model.body.albedo}}
+               if model.sensor.exposure_mode == "auto" else {}),
         }
 
     def input_files(self, project) -> dict[str, Path]:
@@ -141,8 +144,14 @@ class SceneStage(Stage):
         inst = m.instrument
         focal_px = inst.focal_length / inst.pixel_pitch
         view = (inst.width, inst.height, focal_px, inst.width / 2, inst.height / 2)
-        lim = limiting_magnitude(inst, m.sampling.exposure, diffraction_factor=m.sensor.psf_diffraction_factor)
+        from ..render.job import planned_exposure
+
+        # auto exposure: the longest exposure the compose stage can choose (the farthest from the Sun)
+        exposure = planned_exposure(m, float(np.linalg.norm(arrays["body_r_m"], axis=1).max()))
+        lim = limiting_magnitude(inst, exposure, diffraction_factor=m.sensor.psf_diffraction_factor)
         facts: dict = {"limiting_magnitude_v": lim}
+        if m.sensor.exposure_mode == "auto":  # (fixed-exposure results stay as they were: same keys, same bytes)
+            facts["limiting_exposure_s"] = exposure
         synthetic = None
         if lim > CATALOGUE_LIMIT_G and m.stars.faint_population:
             boresights = arrays["R_cam_from_icrf"][:, 2, :]
@@ -237,7 +246,9 @@ class SceneStage(Stage):
                  + " x ".join(f"{x:.0f}" for x in facts["truth_extent_m"]) + f" m ({TRUTH})"]]
         if "limiting_magnitude_v" in facts:
             rows.append(["stars", f"{facts['stars_per_frame_min']} - {facts['stars_per_frame_max']} per frame; "
-                         f"limiting magnitude V = {facts['limiting_magnitude_v']:.2f}"])
+                         f"limiting magnitude V = {facts['limiting_magnitude_v']:.2f}"
+                         + (f" at the longest auto exposure ({1e3 * facts['limiting_exposure_s']:.3g} ms; the compose "
+                            "stage gives the limit at the exposures used)" if "limiting_exposure_s" in facts else "")])
         if "faint_population" in facts:
             rows.append(["faint stars", facts["faint_population"]])
         rows += [["truth note", n] for n in facts.get("truth_notes", [])]
