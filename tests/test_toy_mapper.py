@@ -58,5 +58,5 @@ def test_toy_mapper_from_one_file_is_run_and_chosen_by_its_kind(toy_mapper, quic
 
 
 def test_an_unregistered_mapper_is_refused_with_the_known_names(quick_copy):
-    with pytest.raises(ProjectError, match=r"unknown SfM mapper 'toy_offset_nav'.*incremental, known_poses, prior"):
+    with pytest.raises(ProjectError, match=r"unknown SfM mapper 'toy_offset_nav'.*incremental, known_poses, navigation, prior"):
         load_project(quick_copy).with_changes({"reconstruction.mappers": ["incremental", "toy_offset_nav"]})

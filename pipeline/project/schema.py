@@ -304,7 +304,7 @@ class Reconstruction(Section):
     mappers: list[backend_name(MAPPERS)] = Field(
         ["incremental", "prior", "known_poses"], min_length=1,
         description="Candidates computed (pipeline/reconstruct/mappers/); the chosen one is picked by observable "
-                    "quality only.")
+                    "quality only. With a [navigation] section and no list written: ['navigation', 'known_poses'].")
     prior_sigma: Length = Field("10 m", description="Position prior sigma of the 'prior' mapper (and spatial matching).")
     pose_position_error: quantity("length", ge=0.0) = Field(
         "0 m", description="'known_poses': sigma of the camera-position error added to the simulated poses.")
@@ -325,6 +325,10 @@ class Reconstruction(Section):
         None, description="Octree depth of the Poisson reconstruction; default: cells of about two point spacings.")
     mesh_max_faces: integer(ge=1000, le=50_000_000) = Field(200_000, description="Mesh decimated (QEM) above this.")
     seed: integer(ge=0) = 0
+
+
+NAVIGATION_MAPPERS = ("navigation", "known_poses")
+"""``reconstruction.mappers`` when a project has a ``[navigation]`` section and writes no mapper list."""
 
 
 class Navigation(Section):
@@ -412,7 +416,20 @@ class ProjectModel(Section):
         # a [navigation] table written without 'enabled' means "use it"; the section's default is off
         if isinstance(data, dict) and isinstance(data.get("navigation"), dict) and "enabled" not in data["navigation"]:
             data = {**data, "navigation": {**data["navigation"], "enabled": True}}
+        # with navigation knowledge and no mapper list written, the navigation mapper is the default
+        # (beside the known-poses bound); the images-only SfM mappers stay available by name
+        nav = data.get("navigation") if isinstance(data, dict) else None
+        recon = data.get("reconstruction", {}) if isinstance(data, dict) else None
+        if isinstance(nav, dict) and nav.get("enabled") is True and isinstance(recon, dict) and "mappers" not in recon:
+            data = {**data, "reconstruction": {**recon, "mappers": list(NAVIGATION_MAPPERS)}}
         return data
+
+    @model_validator(mode="after")
+    def _navigation_mappers_need_knowledge(self) -> "ProjectModel":
+        names = ", ".join(n for n in self.reconstruction.mappers if MAPPERS.get(n).needs_navigation)
+        if not self.navigation.enabled and names:
+            raise ValueError(f"reconstruction.mappers: {names} needs navigation knowledge (a [navigation] section)")
+        return self
 
 
 SECTIONS = tuple(name for name in ProjectModel.model_fields if name != "schema_version")

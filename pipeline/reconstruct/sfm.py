@@ -331,6 +331,7 @@ def run_mapper(mapper, db_path: Path, images: Path, work: Path, cfg, scene: dict
     cand.track_length = float(best.compute_mean_track_length())
     if cand.models > 1:
         cand.note = f"{cand.models} separate models; the largest is kept"
+    cand.extra.update(mapper.diagnostics(best, cfg, scene))
     cand.extra["shading_correlation"] = shading_consistency(best, images, scene)
     if reversed_by_shading(cand):
         cand.note = (cand.note + "; " if cand.note else "") + \

@@ -46,7 +46,7 @@ class ReconstructStage(Stage):
 
     name = "reconstruct"
     title = "Reconstruction"
-    STAGE_VERSION = 9
+    STAGE_VERSION = 10
     depends_on = ("scene", "compose", "compress")
     outputs = {
         SPARSE: "the chosen COLMAP model (cameras.bin, images.bin, points3D.bin), model frame",
@@ -67,7 +67,10 @@ class ReconstructStage(Stage):
         backends = {"mappers": [backend_key(MAPPERS.get(n)) for n in cfg.mappers],
                     "dense": None if cfg.dense == "none" else backend_key(DENSE_METHODS.get(cfg.dense)),
                     "mesh": None if cfg.mesh == "none" else backend_key(MESHERS.get(cfg.mesh))}
+        navigation = section_params(model.navigation) if any(MAPPERS.get(n).needs_navigation
+                                                               for n in cfg.mappers) else None
         return {"reconstruction": section_params(model.reconstruction), "backends": backends,
+                "navigation": navigation,
                 "camera": {k: inst[k] for k in ("width", "height", "pixel_pitch", "focal_length")}}
 
     def run(self, ctx: StageContext, folder: Path, items) -> dict:
@@ -89,10 +92,15 @@ class ReconstructStage(Stage):
         cfg, inst = ctx.model.reconstruction, ctx.model.instrument
         intr = Intrinsics.from_instrument(inst)
         scene = frame_arrays(ctx.upstream["scene"])
+        if ctx.model.navigation.enabled:
+            scene = {**scene, "navigation": ctx.model.navigation}  # the knowledge's error model, for its mapper
         say = lambda text: ctx.progress.message(self.name, text)  # noqa: E731
         timings: dict[str, float] = {}
         started = time.monotonic()
         frames = received_frames(ctx.upstream["compress"])
+        if len(frames) < 2:
+            raise ValueError(f"{len(frames)} of {ctx.model.sampling.frames} frames received (the others lost on the "
+                             "link or not sent): a reconstruction needs at least 2")
         images = folder / IMAGES
         crops = work / "crops" if cfg.feature_crop else None
         facts = prepare_images(frames, images, cfg.contrast, cfg.body_mask, crops)

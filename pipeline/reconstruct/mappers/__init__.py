@@ -32,11 +32,14 @@ class Mapper(Backend):
         ``"arbitrary"`` (a similarity-free model) or ``"body"`` (metric, body-fixed).
     needs_priors : bool
         Whether it uses camera-position priors in the database (written before matching).
+    needs_navigation : bool
+        Whether it uses the ``[navigation]`` knowledge (the project must have that section).
     """
 
     kind: ClassVar[str] = "sfm"
     frame: ClassVar[str] = "arbitrary"
     needs_priors: ClassVar[bool] = False
+    needs_navigation: ClassVar[bool] = False
     libraries: ClassVar[tuple[str, ...]] = ("pycolmap",)
 
     def exact_poses(self, cfg) -> bool:
@@ -51,6 +54,11 @@ class Mapper(Backend):
         work folder of its own. Raise to record a failed candidate (the message becomes its note).
         """
         raise NotImplementedError
+
+    def diagnostics(self, model, cfg, scene: dict) -> dict:
+        """Extra facts about the chosen model of this mapper (JSON-native), recorded in the candidate's
+        ``extra``; none by default."""
+        return {}
 
 
 MAPPERS: Registry[Mapper] = Registry("SfM mapper", __name__)
