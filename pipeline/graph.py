@@ -90,20 +90,25 @@ def _run_items(stage: Stage, ctx: StageContext, record: StageRecord, force: bool
         else:
             todo.append(item)
     failures: dict[str, str] = {}
+    size = max(1, stage.chunk_size(ctx))
+    chunks = [todo[i:i + size] for i in range(0, len(todo), size)]
+    if chunks:  # before anything builds ctx.state, which may split the CPUs by ctx.threads
+        # fewer chunks than jobs: each running chunk gets the idle jobs' CPUs as threads (ctx.threads)
+        ctx.concurrency = max(1, min(ctx.concurrency, len(chunks)))
+    work = stage.item_work(ctx, todo) if todo else None  # expected work per item: an ETA that weighs them
+    if work:
+        ctx.progress.set_work(stage.name, sum(work.values()))
 
     def on_done(item: str, entry: Entry) -> None:
         done[item] = entry
-        ctx.progress.advance(stage.name)
+        ctx.progress.advance(stage.name, work=work.get(item, 0.0) if work else 0.0)
 
     def on_fail(item: str, message: str) -> None:
         failures[item] = message
-        ctx.progress.advance(stage.name, failed=True, message=f"{item} failed")
+        ctx.progress.advance(stage.name, failed=True, message=f"{item} failed",
+                             work=work.get(item, 0.0) if work else 0.0)
 
-    size = max(1, stage.chunk_size(ctx))
-    chunks = [todo[i:i + size] for i in range(0, len(todo), size)]
     if chunks:
-        # fewer chunks than jobs: each running chunk gets the idle jobs' CPUs as threads (ctx.threads)
-        ctx.concurrency = max(1, min(ctx.concurrency, len(chunks)))
         executor.run_chunks(stage, ctx, chunks, on_done, on_fail)
     record.items_failed = len(failures)
     if failures:

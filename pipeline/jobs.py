@@ -69,6 +69,9 @@ class Task:
     status: str = "pending"
     started: float = field(default_factory=time.monotonic)
     message: str = ""
+    work_total: float = 0.0  # expected work of all items (e.g. pixel-samples), when the stage knows it
+    work_done: float = 0.0  # of items computed here (cache hits and failures excluded)
+    work_left: float = 0.0  # of items not finished yet
 
     @property
     def fraction(self) -> float:
@@ -77,11 +80,14 @@ class Task:
 
     @property
     def eta_s(self) -> float | None:
-        """Seconds left, extrapolated from items actually computed (cache hits excluded)."""
+        """Seconds left, extrapolated from items actually computed (cache hits excluded); weighed by
+        each item's expected work when the stage gave it (a close-approach frame is many far ones)."""
         computed = self.done - self.cached
         left = self.total - self.done - self.failed
         if computed <= 0 or left <= 0:
             return None
+        if self.work_total > 0 and self.work_done > 0:
+            return (time.monotonic() - self.started) / self.work_done * max(self.work_left, 0.0)
         return (time.monotonic() - self.started) / computed * left
 
 
@@ -118,16 +124,26 @@ class Progress:
         self._emit("start", task)
         return task
 
-    def advance(self, name: str, n: int = 1, cached: bool = False, failed: bool = False, message: str = "") -> None:
-        """Mark ``n`` items of task ``name`` finished (or cached, or failed)."""
+    def set_work(self, name: str, total: float) -> None:
+        """Declare the expected work of task ``name``'s items (their :meth:`advance` calls pass ``work``)."""
         with self._lock:
             task = self.tasks[name]
+            task.work_total = task.work_left = float(total)
+
+    def advance(self, name: str, n: int = 1, cached: bool = False, failed: bool = False, message: str = "",
+                work: float = 0.0) -> None:
+        """Mark ``n`` items of task ``name`` finished (or cached, or failed); ``work``: their expected work."""
+        with self._lock:
+            task = self.tasks[name]
+            task.work_left -= work
             if failed:
                 task.failed += n
             else:
                 task.done += n
                 if cached:
                     task.cached += n
+                else:
+                    task.work_done += work
             if message:
                 task.message = message
         self._emit("advance", task)
@@ -167,9 +183,14 @@ class ScopedProgress:
         """Begin the task ``<prefix>/<name>``."""
         return self.base.start(self._name(name), total, message)
 
-    def advance(self, name: str, n: int = 1, cached: bool = False, failed: bool = False, message: str = "") -> None:
+    def set_work(self, name: str, total: float) -> None:
+        """Declare the expected work of ``<prefix>/<name>``."""
+        self.base.set_work(self._name(name), total)
+
+    def advance(self, name: str, n: int = 1, cached: bool = False, failed: bool = False, message: str = "",
+                work: float = 0.0) -> None:
         """Advance the task ``<prefix>/<name>``."""
-        self.base.advance(self._name(name), n, cached, failed, message)
+        self.base.advance(self._name(name), n, cached, failed, message, work)
 
     def message(self, name: str, text: str) -> None:
         """Attach a message to ``<prefix>/<name>``."""
@@ -241,8 +262,9 @@ def run_process(
     cwd: str | os.PathLike | None = None,
     env: dict | None = None,
     on_line: Callable[[str], None] | None = None,
+    idle_timeout_s: Callable[[], float] | None = None,
 ) -> ProcessResult:
-    """Run a worker in its own process group, killable by ``token`` or ``timeout_s``.
+    """Run a worker in its own process group, killable by ``token``, ``timeout_s`` or ``idle_timeout_s``.
 
     Parameters
     ----------
@@ -254,6 +276,9 @@ def run_process(
         Wall-clock limit; the group is terminated when exceeded.
     on_line : callable, optional
         Called with each stdout line as it arrives (e.g. per-frame progress).
+    idle_timeout_s : callable, optional
+        Heartbeat limit: the group is terminated when no stdout line arrived for longer than what this
+        returns (asked at every check, so the limit can follow the work in progress).
 
     Returns
     -------
@@ -267,9 +292,11 @@ def run_process(
     )
     out_lines: list[str] = []
     err_chunks: list[str] = []
+    last_line = [start]
 
     def _read_out():
         for line in proc.stdout:
+            last_line[0] = time.monotonic()
             out_lines.append(line)
             if on_line is not None:
                 on_line(line.rstrip("\n"))
@@ -287,6 +314,9 @@ def run_process(
                 cancelled = True
                 break
             if timeout_s is not None and time.monotonic() - start > timeout_s:
+                timed_out = True
+                break
+            if idle_timeout_s is not None and time.monotonic() - last_line[0] > idle_timeout_s():
                 timed_out = True
                 break
             time.sleep(0.05)

@@ -208,6 +208,11 @@ class Stage:
         """Compute one item into ``folder``; return a JSON-native result."""
         raise NotImplementedError
 
+    def item_work(self, ctx: StageContext, items: list[str]) -> dict[str, float] | None:
+        """Expected work of each item still to compute (any unit, only ratios count), or None when the
+        items cost about the same; the progress ETA weighs the items by it."""
+        return None
+
     def chunk_size(self, ctx: StageContext) -> int:
         """How many items one :meth:`run_chunk` call takes (e.g. frames per render worker)."""
         return 1

@@ -202,8 +202,10 @@ class Render(Section):
     seed: integer(ge=0) = 0
     chunk_size: integer(ge=1, le=10_000) = Field(8, description="Frames per render worker.",
                                                 json_schema_extra={"affects_output": False})
-    frame_timeout: quantity("time", gt=0) = Field("600 s", description="A worker silent this long per frame is killed.",
-                                                   json_schema_extra={"affects_output": False})
+    frame_timeout: Union[Literal["auto"], quantity("time", gt=0)] = Field(
+        "auto", description="A worker silent this long per frame is killed; 'auto': 4x the frame's expected time "
+                            "(pixels x samples x measured rate), at least 120 s.",
+        json_schema_extra={"affects_output": False})
 
 
 class Stars(Section):

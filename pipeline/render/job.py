@@ -43,6 +43,16 @@ ZOOM_TARGET_PX = 24.0
 ZOOM_SIZE_PX = 48
 MAX_AUTO_SAMPLES = 4096
 AUTO_EXPOSURE_FILL = 0.8  # auto exposure: the brightest pixel (before the PSF) at 80 % of the full well
+# Worker heartbeat (render.frame_timeout = "auto"): a worker is killed when no frame finished for longer
+# than TIMEOUT_SAFETY x the frame's expected seconds (pixels x samples x rate), at least TIMEOUT_FLOOR_S,
+# plus WORKER_STARTUP_S before its first frame. The rate is the slowest measured on this run's frames;
+# before any, RATE_PRIOR_CPU_S / threads (the Didymos closest-approach frame, ~1.2 Mpx x 20 spp with 2
+# bounces: 25 s wall on 2 free cores = 2e-6 CPU-s per pixel-sample).
+RATE_PRIOR_CPU_S = 2e-6
+TIMEOUT_SAFETY = 4.0
+TIMEOUT_FLOOR_S = 120.0
+WORKER_STARTUP_S = 120.0
+FRAME_OVERHEAD_PX_SPP = 2e5  # per-frame fixed work (scene update, EXR write) in pixel-samples, ~0.2 CPU-s
 
 
 def model_albedo(body) -> float:
@@ -99,6 +109,74 @@ def auto_samples(model, sun_distance_m: float) -> tuple[int, str]:
         why += (f" (capped at {MAX_AUTO_SAMPLES}: ratio {render_noise_ratio(n, electrons):.2f}, above the "
                 f"{fraction:g} asked)")
     return n, why
+
+
+def frame_work(spec: dict, width: int, height: int) -> float:
+    """Expected work of one frame in pixel-samples: its render window (crop, zoomed square or full frame)
+    times its samples, plus a fixed per-frame overhead. Weighs the render ETA and the heartbeat limit."""
+    from ..boxes import EMPTY
+
+    crop = spec.get("crop")
+    if crop is EMPTY:
+        return FRAME_OVERHEAD_PX_SPP  # out of view: committed empty, not rendered
+    if spec.get("zoom"):
+        pixels = ZOOM_SIZE_PX**2
+    elif crop:
+        pixels = max(1, (crop[2] - crop[0]) * (crop[3] - crop[1]))
+    else:
+        pixels = width * height
+    return float(pixels) * max(1, int(spec.get("samples", 1))) + FRAME_OVERHEAD_PX_SPP
+
+
+class Heartbeat:
+    """The silence a render worker is allowed before it counts as hung (``render.frame_timeout = "auto"``).
+
+    Parameters
+    ----------
+    setup : RenderSetup
+        Its ``measured_rate_s`` (wall seconds per pixel-sample, the slowest frame of this run so far)
+        is shared by all workers of the run and updated by :meth:`finished`.
+    frames : list of dict
+        The worker's frame specs, in the order it renders them.
+    """
+
+    def __init__(self, setup: "RenderSetup", frames: list[dict]):
+        self.setup, self.frames = setup, list(frames)
+        self.done: set[str] = set()
+
+    def finished(self, frame_id: str, seconds: float) -> None:
+        """A frame finished after ``seconds`` of rendering: update the measured rate."""
+        self.done.add(frame_id)
+        spec = next((f for f in self.frames if f["id"] == frame_id), None)
+        if spec is not None and seconds > 0:
+            rate = seconds / frame_work(spec, self.setup.width, self.setup.height)
+            self.setup.measured_rate_s = max(self.setup.measured_rate_s or 0.0, rate)
+
+    def rate_s(self) -> float:
+        """Wall seconds per pixel-sample: measured on this run, else the prior for the worker's threads."""
+        threads = max(1, int(self.setup.job.get("render", {}).get("threads") or 1))
+        return self.setup.measured_rate_s or RATE_PRIOR_CPU_S / threads
+
+    def expected_s(self) -> float:
+        """Expected seconds of the frame in progress (the first unfinished one in the worker's order)."""
+        current = next((f for f in self.frames if f["id"] not in self.done), None)
+        return 0.0 if current is None else frame_work(current, self.setup.width, self.setup.height) * self.rate_s()
+
+    def limit_s(self) -> float:
+        """Silence allowed now: a fixed ``frame_timeout``, or the scaled limit of the frame in progress."""
+        if self.setup.frame_timeout_s is not None:
+            return self.setup.frame_timeout_s + (60.0 if not self.done else 0.0)
+        startup = WORKER_STARTUP_S if not self.done else 0.0
+        return startup + max(TIMEOUT_FLOOR_S, TIMEOUT_SAFETY * self.expected_s())
+
+    def describe(self) -> str:
+        """One line for the log: what the limit was based on."""
+        current = next((f["id"] for f in self.frames if f["id"] not in self.done), "?")
+        if self.setup.frame_timeout_s is not None:
+            return f"frame {current}: render.frame_timeout = {self.setup.frame_timeout_s:g} s"
+        basis = "measured" if self.setup.measured_rate_s else "prior"
+        return (f"frame {current}: expected {self.expected_s():.0f} s at {1e9 * self.rate_s():.0f} ns per "
+                f"pixel-sample ({basis}), limit {self.limit_s():.0f} s")
 
 
 def frame_seed(seed: int, index: int) -> int:
@@ -170,8 +248,11 @@ class RenderSetup:
         Focal length [px].
     reflectance : str
         Reflectance law; ``albedo`` its parameter (:func:`model_albedo`), ``roughness`` Oren-Nayar's.
-    frame_timeout_s : float
-        A worker silent this long per frame is stopped.
+    frame_timeout_s : float or None
+        A worker silent this long per frame is stopped; None: scaled from the expected work
+        (:class:`Heartbeat`).
+    measured_rate_s : float or None
+        Wall seconds per pixel-sample of the slowest frame rendered so far in this run.
     device_used : str or None
         The device a worker reported (``NOTE device``), once one has.
     engine_state : object
@@ -191,8 +272,9 @@ class RenderSetup:
     reflectance: str
     albedo: float
     roughness: float
-    frame_timeout_s: float
+    frame_timeout_s: float | None
     device_used: str | None = None
+    measured_rate_s: float | None = None
     engine_state: object = None
 
 
@@ -229,12 +311,15 @@ def render_setup(model, arrays: dict, vertices: np.ndarray, faces: np.ndarray, f
     return RenderSetup(folder, vertices, faces, samples, why,
                        {s["id"]: s for s in frame_specs(model, arrays, hull, samples)}, job,
                        inst.width, inst.height, inst.focal_length / inst.pixel_pitch, body.reflectance,
-                       model_albedo(body), body.roughness, float(model.render.frame_timeout))
+                       model_albedo(body), body.roughness,
+                       None if model.render.frame_timeout == "auto" else float(model.render.frame_timeout))
 
 
-def launch_worker(job: dict, frames: list[dict], folder: Path, token, timeout_s: float, on_line):
+def launch_worker(job: dict, frames: list[dict], folder: Path, token, timeout_s: float | None, on_line,
+                  idle_timeout_s=None):
     """Run one Cycles worker process on ``frames`` (its job file is written to, and removed from, ``folder``;
-    a unique name, so chunks can run in parallel).
+    a unique name, so chunks can run in parallel); ``idle_timeout_s`` (a callable) is the heartbeat
+    limit of :func:`pipeline.jobs.run_process`, e.g. :meth:`Heartbeat.limit_s`.
 
     Returns the :class:`pipeline.jobs.ProcessResult`; frame progress arrives through ``on_line``.
     """
@@ -249,6 +334,6 @@ def launch_worker(job: dict, frames: list[dict], folder: Path, token, timeout_s:
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(PACKAGE_ROOT), os.environ.get("PYTHONPATH", "")]))
     try:
         return run_process([sys.executable, "-m", "pipeline.render.worker", str(job_path)], token=token,
-                           timeout_s=timeout_s, env=env, on_line=on_line)
+                           timeout_s=timeout_s, env=env, on_line=on_line, idle_timeout_s=idle_timeout_s)
     finally:
         job_path.unlink(missing_ok=True)

@@ -24,7 +24,7 @@ def measure(setup, arrays: dict, instrument, exposure_s: float, noise_fraction: 
     """
     from ..boxes import EMPTY
     from .images import read_exr_layer
-    from .job import launch_worker
+    from .job import Heartbeat, launch_worker
     from .photometry import pixel_reference_flux
 
     specs = [s for s in setup.specs.values() if s.get("crop") is not EMPTY and not s.get("zoom")]
@@ -48,7 +48,15 @@ def measure(setup, arrays: dict, instrument, exposure_s: float, noise_fraction: 
         if len(parts) == 3 and parts[0] == "FRAME":
             seconds[parts[1]] = float(parts[2])
 
-    launch_worker(setup.job, frames, out, token, 60.0 + len(frames) * setup.frame_timeout_s, on_line)
+    beat = Heartbeat(setup, frames)
+
+    def on_line_beat(line: str) -> None:
+        on_line(line)
+        parts = line.split()
+        if len(parts) == 3 and parts[0] == "FRAME":
+            beat.finished(parts[1], float(parts[2]))
+
+    launch_worker(setup.job, frames, out, token, None, on_line_beat, idle_timeout_s=beat.limit_s)
     inst = instrument
     d_sun = float(np.linalg.norm(arrays["body_r_m"][base["index"]]))
     rate = math.pi * pixel_reference_flux(d_sun, inst) * inst.quantum_efficiency * exposure_s

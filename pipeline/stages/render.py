@@ -86,6 +86,14 @@ class RenderStage(Stage):
         finally:
             shutil.rmtree(state.folder, ignore_errors=True)
 
+    def item_work(self, ctx: StageContext, items: list[str]) -> dict[str, float]:
+        """Pixel-samples of each frame's render window (the far frames of a fly-by are a few pixels, the
+        closest ones most of the work: an unweighted ETA was 345 s for a run of 660 s)."""
+        from ..render.job import frame_work
+
+        prep = ctx.state
+        return {item: frame_work(prep.specs[item], prep.width, prep.height) for item in items}
+
     def run_chunk(self, ctx: StageContext, items: list[str], commit, fail) -> None:
         """Frames out of view are committed empty; the engine renders the others, committed as they finish.
 
