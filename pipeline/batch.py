@@ -108,14 +108,19 @@ def _run_report(run: StudyRun, graph: Graph, result: RunResult, manifest: dict, 
     records = result.records
     sections = [("Project", _project_table(run))]
     rows = []
+    total = sum(r.seconds for r in records)
     for r in records:
         state = "cache hit" if r.cache_hit else r.status
         cls = "hit" if r.cache_hit else ("failed" if r.status == "failed" else "miss")
         items = f"{r.items_cached}/{r.items_total} cached" if r.items_total else ""
+        share = f"{100 * r.seconds / total:.1f} %" if total > 0 else ""
         rows.append([r.name, rep.Raw(f"<span class='{cls}'>{rep.escape(state)}</span>"), f"{r.seconds:.3f}",
-                     items, rep.Raw(f"<code>{r.key[:12]}</code>"), r.error])
+                     f"{r.cpu_s:.1f}", share, items, rep.Raw(f"<code>{r.key[:12]}</code>"), r.error])
     timing = rep.img_tag(rep.timing_figure([r.to_json() for r in records]), "stage times") if records else ""
-    sections.append(("Stages", rep.table(["stage", "result", "time [s]", "items", "cache key", "error"], rows, (2,)) + timing))
+    sections.append(("Stages", rep.table(["stage", "result", "wall [s]", "CPU [s]", "share of wall", "items",
+                                          "cache key", "error"], rows, (2, 3, 4)) + timing
+                     + f"<p class='muted'>Stage wall times sum to {total:.1f} s; CPU is this process's and its "
+                       f"finished workers' ({manifest['host']['cpus']} CPUs).</p>"))
     sections.extend(run_sections(graph, result, cache, progress, token))
     host = manifest["host"]
     sections.append(("Run", rep.table(["field", "value"], [

@@ -8,6 +8,7 @@ killed run resumes with the finished items reused. This module knows no executor
 
 from __future__ import annotations
 
+import os
 import time
 import traceback
 from dataclasses import dataclass, field
@@ -29,6 +30,7 @@ class StageRecord:
     status: str = "pending"
     cache_hit: bool = False
     seconds: float = 0.0
+    cpu_s: float = 0.0  # CPU seconds of this process and its finished workers while the stage ran
     items_total: int = 0
     items_cached: int = 0
     items_failed: int = 0
@@ -71,6 +73,16 @@ class Graph:
         for name in requested:
             _add(name)
         return [n for n in self.stages if n in need]
+
+
+def _cpu_seconds() -> float:
+    """User + system CPU seconds of this process and of its reaped children (render workers).
+
+    Stages running at the same time in one process (the runs of a study) share this clock, so a
+    stage's figure then includes the others'; a single run's stages run one after the other.
+    """
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
 
 
 def _run_items(stage: Stage, ctx: StageContext, record: StageRecord, force: bool, items: list[str],
@@ -137,7 +149,7 @@ def run_stage(stage: Stage, project, cache: Cache, upstream: dict[str, Entry], p
     """
     record = record if record is not None else StageRecord(stage.name)
     record.upstream = dict(upstream)
-    started = time.monotonic()
+    started, cpu_started = time.monotonic(), _cpu_seconds()
     inputs = input_hashes(stage, project)
     record.key = compute_key(stage, project, {name: e.key for name, e in upstream.items()}, inputs)
     ctx = StageContext(project, cache, record.key, upstream, progress, token, jobs, stage, inputs=inputs)
@@ -179,6 +191,7 @@ def run_stage(stage: Stage, project, cache: Cache, upstream: dict[str, Entry], p
         ctx.close()
         executor.release(stage, ctx)
         record.seconds = time.monotonic() - started
+        record.cpu_s = _cpu_seconds() - cpu_started
     return record
 
 

@@ -57,6 +57,12 @@ def seeds(model) -> dict[str, int]:
     }
 
 
+def stage_times(records: list) -> list[dict]:
+    """Manifest form of the stage records, each with its share of the run's summed stage wall time."""
+    total = sum(r.seconds for r in records)
+    return [{**r.to_json(), "share": round(r.seconds / total, 4) if total > 0 else 0.0} for r in records]
+
+
 def build_manifest(project, run_id: str, label: str, records: list, started: float, status: str,
                    cache_root: str, argv: list[str] | None = None) -> dict:
     """The manifest dictionary of one run (written as ``manifest.json``)."""
@@ -75,7 +81,7 @@ def build_manifest(project, run_id: str, label: str, records: list, started: flo
         },
         "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(started)),
         "wall_s": round(time.time() - started, 4),
-        "stages": [r.to_json() for r in records],
+        "stages": stage_times(records),
         "seeds": seeds(project.model),
         "packages": package_versions(),
         "host": host_info(),
