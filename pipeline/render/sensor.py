@@ -51,6 +51,25 @@ def convolve(image: np.ndarray, kernel: np.ndarray) -> np.ndarray:
                         borderType=cv2.BORDER_CONSTANT)
 
 
+def convolve_window(image: np.ndarray, kernel: np.ndarray, window) -> np.ndarray:
+    """:func:`convolve` of an image that is zero outside ``window`` (x0, y0, x1, y1), computed on the
+    window grown by the kernel only (the render window of a small body is a few % of the frame).
+
+    Same values as convolving the whole frame: outside the grown window the result is zero, and inside
+    every output pixel sums the same kernel-weighted inputs.
+    """
+    if window is None:
+        return convolve(image, kernel)
+    kh, kw = kernel.shape
+    h, w = image.shape
+    x0, y0 = max(0, int(window[0]) - kw), max(0, int(window[1]) - kh)
+    x1, y1 = min(w, int(math.ceil(window[2])) + kw), min(h, int(math.ceil(window[3])) + kh)
+    out = np.zeros((h, w), np.float64)
+    if x1 > x0 and y1 > y0:
+        out[y0:y1, x0:x1] = convolve(image[y0:y1, x0:x1], kernel)
+    return out
+
+
 def deposit_points(image: np.ndarray, u: np.ndarray, v: np.ndarray, electrons: np.ndarray, sigma: float) -> None:
     """Add point sources (pixel-integrated Gaussians) at sub-pixel positions ``u, v`` [px] in place."""
     h, w = image.shape

@@ -32,7 +32,7 @@ class ComposeStage(Stage):
 
     name = "compose"
     title = "Compose (sensor model)"
-    STAGE_VERSION = 3  # 3: render-noise/shot-noise ratio and limiting magnitude at the exposure used
+    STAGE_VERSION = 4  # 3: render-noise/shot-noise ratio, limiting magnitude at the exposure used; 4: PSF on the window
     depends_on = ("scene", "render")
     item_outputs = {SCIENCE: "raw science frame [ADU], 16-bit PNG (8-bit when bit_depth <= 8)",
                     EXPECTED: "noise-free expected electrons, float32 EXR, channel Y",
@@ -66,8 +66,8 @@ class ComposeStage(Stage):
 
         from ..render.images import read_exr_layer, write_exr
         from ..render.photometry import aperture_area, pixel_reference_flux, psf_sigma_px, star_photon_flux
-        from ..render.sensor import (convolve, deposit_bilinear, deposit_points, digitise, noisy_electrons,
-                                     psf_kernel, smear_kernel)
+        from ..render.sensor import (convolve, convolve_window, deposit_bilinear, deposit_points, digitise,
+                                     noisy_electrons, psf_kernel, smear_kernel)
 
         m, k = ctx.model, int(item[1:])
         inst, sensor = m.instrument, m.sensor
@@ -84,10 +84,13 @@ class ComposeStage(Stage):
             exposure = 0.8 * sensor.full_well / peak if peak > 0 else exposure
         sigma = psf_sigma_px(inst, sensor.psf_diffraction_factor) if sensor.psf == "gaussian" else 1e-6
         kernel = data["kernel"]  # loaded once per run, not per frame
+        # the body is zero outside the render window: convolve that window only (same values, ~7x less work
+        # at closest approach, far more for a distant body)
+        window = render_entry.result.get("crop") or (None if radiance.any() else (0, 0, 0, 0))
         if sensor.psf == "gaussian":
-            expected = convolve(body_rate * exposure, psf_kernel(sigma))
+            expected = convolve_window(body_rate * exposure, psf_kernel(sigma), window)
         elif kernel is not None:
-            expected = convolve(body_rate * exposure, kernel)
+            expected = convolve_window(body_rate * exposure, kernel, window)
         else:
             expected = body_rate * exposure
         points = np.zeros_like(expected) if kernel is not None else None  # point sources, blurred once by the kernel
