@@ -2,9 +2,22 @@
 
 For the Didymos example at 50 km (closest-approach frame), at 640x512 (instrument scaled to keep the
 field of view) and, with ``--full``, at the full 2464x2054: render with Cycles for several sample
-counts (including the physics-chosen ``auto``), bounces, crop on/off, and measure the RMS error over
-body pixels relative to a converged reference (``--ref-spp``, default 256). Chunking is measured as
-the wall time of 8 frames rendered by one worker vs 8 one-frame workers.
+counts (including the physics-chosen ``auto``), bounces, crop on/off, and compare with a reference of
+``--ref-spp`` (default 256) samples. The method cannot flatter:
+
+* the reference has an **independent seed** (``render.seed`` differs): with the same seed an N-spp image
+  is the first N samples of the reference and the error is understated;
+* the error is **per pixel**, relative to that pixel's reference radiance, over fully covered lit body
+  pixels (reference alpha >= 0.999); **partial silhouette pixels** (0.001 < alpha < 0.999, where the
+  coverage itself is sampled) are reported apart;
+* the reference's own noise is in the measured error; ``noise`` removes it assuming 1/sqrt(N) noise
+  (err^2 = s^2 (1/N + 1/N_ref)); the raw figure is given too (biases, e.g. from fewer bounces, are not
+  noise and stay in both);
+* **CPU seconds** (the render stage's process and its Blender workers) beside wall seconds;
+* the **render-noise/shot-noise ratio**: each pixel's noise against the shot noise of its expected
+  electrons at the project's exposure (RMS over the body) — what ``render.noise_fraction`` targets.
+
+Chunking is measured as the wall and CPU time of 8 frames rendered by one worker vs 8 one-frame workers.
 
 Usage: ``python benchmarks/bench_render.py [--full] [--ref-spp 256] [--out build/bench/render.json]``
 """
@@ -44,46 +57,77 @@ def _project(tmp: Path, width: int, height: int, **changes) -> Path:
     return path
 
 
-def _render(path: Path, cache: Path) -> tuple[np.ndarray, float, float, int]:
-    """Render a project; returns the middle frame (RGBA placed in the full frame), s/frame, stage s, spp."""
+REF_SEED = 7_000_003  # the reference's render.seed: independent of the compared images' (seed 0)
+
+
+def _render(path: Path, cache: Path) -> dict:
+    """Render a project; returns the middle frame (radiance, alpha in the full frame), s/frame (worker),
+    stage wall and CPU s, spp, and the expected electrons per unit radiance of that frame."""
+    import math
+
+    from pipeline.render.photometry import pixel_reference_flux
+    from pipeline.stages.scene import frame_arrays
+
     out = path.parent / "out"
     outcome = run_batch(path, cache_dir=cache, out_dir=out, stages=["render"])
     if outcome.status != "ok":
         raise RuntimeError(outcome.runs[0].error)
-    record = {r.name: r for r in outcome.runs[0].records}["render"]
-    inst = load_project(path).model.instrument
+    records = {r.name: r for r in outcome.runs[0].records}
+    record = records["render"]
+    m = load_project(path).model
     names = record.entry.item_names()
-    radiance, alpha = rendered_frame(record.entry.item(names[len(names) // 2]), inst)
+    k = len(names) // 2
+    radiance, alpha = rendered_frame(record.entry.item(names[k]), m.instrument)
     summary = json.loads((out / "summary.json").read_text())["stages"]["render"]
-    return np.dstack([radiance, alpha]), summary["seconds_per_frame_mean"], record.seconds, summary["samples"]
+    d_sun = float(np.linalg.norm(frame_arrays(records["scene"].entry)["body_r_m"][k]))
+    e_per_radiance = (math.pi * pixel_reference_flux(d_sun, m.instrument) * m.instrument.quantum_efficiency
+                      * m.sampling.exposure)  # compose's chain at the project's (fixed) exposure
+    return {"image": np.dstack([radiance, alpha]), "s_frame": summary["seconds_per_frame_mean"],
+            "stage_s": record.seconds, "cpu_s": record.cpu_s, "spp": summary["samples"],
+            "e_per_radiance": e_per_radiance}
 
 
-def _rms(image: np.ndarray, ref: np.ndarray) -> float:
+def errors(image: np.ndarray, ref: np.ndarray, spp: int, ref_spp: int, e_per_radiance: float) -> dict:
+    """Per-pixel relative errors of ``image`` against an independent reference (see the module notes)."""
     h, w = min(image.shape[0], ref.shape[0]), min(image.shape[1], ref.shape[1])
     a, r = image[:h, :w], ref[:h, :w]
-    body = r[..., 1] > 0.5
-    return float(np.sqrt(np.mean((a[..., 0][body] - r[..., 0][body]) ** 2)) / np.mean(r[..., 0][body]))
+    lit = r[..., 0] > 1e-3 * max(float(r[..., 0].max()), 1e-30)
+    full = lit & (r[..., 1] >= 0.999)
+    partial = lit & (r[..., 1] > 0.001) & (r[..., 1] < 0.999)
+    rel = (a[..., 0] - r[..., 0]) / np.where(lit, r[..., 0], 1.0)
+    raw = float(np.sqrt(np.mean(rel[full] ** 2))) if full.any() else float("nan")
+    noise = raw * np.sqrt((1.0 / spp) / (1.0 / spp + 1.0 / ref_spp))  # the reference's own noise removed
+    shot = 1.0 / np.sqrt(np.maximum(r[..., 0] * e_per_radiance, 1e-30))  # relative shot noise per pixel
+    ratio = float(np.sqrt(np.mean((rel[full] / shot[full]) ** 2))) * noise / raw if full.any() and raw > 0 else float("nan")
+    return {"rms_rel_raw": raw, "rms_rel_noise": noise,
+            "p95_rel_raw": float(np.quantile(np.abs(rel[full]), 0.95)) if full.any() else float("nan"),
+            "rms_rel_partial": float(np.sqrt(np.mean(rel[partial] ** 2))) if partial.any() else float("nan"),
+            "pixels_full": int(full.sum()), "pixels_partial": int(partial.sum()),
+            "render_to_shot": ratio, "shot_rel_median": float(np.median(shot[full])) if full.any() else float("nan")}
 
 
-def bench_size(tmp: Path, width: int, height: int, ref_spp: int) -> list[dict]:
-    """All configurations at one image size."""
+def bench_size(tmp: Path, width: int, height: int, ref_spp: int, quick: bool = False) -> list[dict]:
+    """All configurations at one image size (``quick``: 1, 4 and auto spp only, no chunking rows)."""
     cache = tmp / f"cache-{width}"
-    ref, ref_t, _, _ = _render(_project(tmp, width, height, **{"render.samples": ref_spp}), cache)
-    rows = [{"size": f"{width}x{height}", "config": f"reference {ref_spp} spp", "spp": ref_spp,
-             "seconds_per_frame": ref_t, "rms_error": 0.0}]
-    configs = [({"render.samples": n}, f"{n} spp") for n in (1, 4, 16, 64)]
+    ref = _render(_project(tmp, width, height, **{"render.samples": ref_spp, "render.seed": REF_SEED}), cache)
+    size = f"{width}x{height}"
+    rows = [{"size": size, "config": f"reference {ref_spp} spp (seed {REF_SEED})", "spp": ref_spp,
+             "seconds_per_frame": ref["s_frame"], "stage_wall_s": ref["stage_s"], "stage_cpu_s": ref["cpu_s"]}]
+    configs = [({"render.samples": n}, f"{n} spp") for n in ((1, 4) if quick else (1, 4, 16, 64))]
     configs.append(({"render.samples": "auto"}, "auto (physics)"))
-    configs += [({"render.samples": 16, "render.max_bounces": b}, f"16 spp, {b} bounces") for b in (0, 4)]
-    configs.append(({"render.samples": 16, "render.crop_margin": 4096}, "16 spp, no crop"))
+    if not quick:
+        configs += [({"render.samples": 16, "render.max_bounces": b}, f"16 spp, {b} bounces") for b in (0, 4)]
+        configs.append(({"render.samples": 16, "render.crop_margin": 4096}, "16 spp, no crop"))
     for changes, label in configs:
-        image, t, _, spp = _render(_project(tmp, width, height, **changes), cache)
-        rows.append({"size": f"{width}x{height}", "config": label, "spp": spp, "seconds_per_frame": t,
-                     "rms_error": _rms(image, ref)})
-    for chunk in (1, 8):  # own caches: chunking does not change results, so frames would be cache hits
+        run = _render(_project(tmp, width, height, **changes), cache)
+        rows.append({"size": size, "config": label, "spp": run["spp"], "seconds_per_frame": run["s_frame"],
+                     "stage_wall_s": run["stage_s"], "stage_cpu_s": run["cpu_s"],
+                     **errors(run["image"], ref["image"], run["spp"], ref_spp, run["e_per_radiance"])})
+    for chunk in (() if quick else (1, 8)):  # own caches: chunking does not change results (cache hits)
         path = _project(tmp, width, height, **{"render.samples": 4, "sampling.frames": 8, "render.chunk_size": chunk})
-        _, t, stage_s, _ = _render(path, tmp / f"cache-{width}-chunk{chunk}")
-        rows.append({"size": f"{width}x{height}", "config": f"8 frames, chunk {chunk}", "spp": 4,
-                     "seconds_per_frame": stage_s / 8, "rms_error": None})
+        run = _render(path, tmp / f"cache-{width}-chunk{chunk}")
+        rows.append({"size": size, "config": f"8 frames, chunk {chunk}", "spp": 4,
+                     "seconds_per_frame": run["stage_s"] / 8, "stage_wall_s": run["stage_s"], "stage_cpu_s": run["cpu_s"]})
     return rows
 
 
@@ -95,13 +139,13 @@ def plot(rows: list[dict], path: Path) -> None:
 
     fig, ax = plt.subplots(figsize=(6.5, 4))
     for size in sorted({r["size"] for r in rows}):
-        pts = [r for r in rows if r["size"] == size and r["rms_error"]]
-        ax.loglog([r["seconds_per_frame"] for r in pts], [100 * r["rms_error"] for r in pts], "o", label=size)
+        pts = [r for r in rows if r["size"] == size and r.get("rms_rel_noise")]
+        ax.loglog([r["seconds_per_frame"] for r in pts], [100 * r["rms_rel_noise"] for r in pts], "o", label=size)
         for r in pts:
-            ax.annotate(r["config"], (r["seconds_per_frame"], 100 * r["rms_error"]), fontsize=6)
+            ax.annotate(r["config"], (r["seconds_per_frame"], 100 * r["rms_rel_noise"]), fontsize=6)
     ax.axhline(1.0, color="gray", lw=0.8, ls="--")
     ax.set_xlabel("render time per frame [s]")
-    ax.set_ylabel("RMS error over body pixels [%]")
+    ax.set_ylabel("per-pixel render noise, RMS over the body [%]")
     ax.legend()
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -113,27 +157,44 @@ def main() -> int:
     parser.add_argument("--only-full", action="store_true", help="benchmark 2464x2054 only")
     parser.add_argument("--ref-spp", type=int, default=256)
     parser.add_argument("--out", default=str(ROOT / "build" / "bench" / "render.json"))
+    parser.add_argument("--quick", action="store_true", help="1, 4 and auto spp only (a check of the script)")
+    parser.add_argument("--size", default="640x512", help="the small size (WxH, same field of view)")
     args = parser.parse_args()
+    width, height = (int(v) for v in args.size.lower().split("x"))
     tmp = Path(tempfile.mkdtemp(prefix="sispo-bench-"))
     try:
-        rows = [] if args.only_full else bench_size(tmp, 640, 512, args.ref_spp)
+        rows = [] if args.only_full else bench_size(tmp, width, height, args.ref_spp, args.quick)
         if args.full or args.only_full:
-            rows += bench_size(tmp, 2464, 2054, args.ref_spp)
+            rows += bench_size(tmp, 2464, 2054, args.ref_spp, args.quick)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
-    print(f"{'size':<10} {'config':<22} {'spp':>5} {'s/frame':>9} {'RMS err':>8}")
-    for r in rows:
-        err = "" if r["rms_error"] is None else f"{100 * r['rms_error']:.2f} %"
-        print(f"{r['size']:<10} {r['config']:<22} {r['spp']:>5} {r['seconds_per_frame']:9.2f} {err:>8}")
+
+    def pct(r, key):
+        v = r.get(key)
+        return "" if v is None or v != v else f"{100 * v:.2f} %"
+
+    def num(r, key, fmt):
+        v = r.get(key)
+        return "" if v is None or v != v else format(v, fmt)
+
+    head = ["size", "config", "spp", "s/frame", "stage wall s", "stage CPU s", "noise (RMS)", "raw vs ref",
+            "p95 raw", "partial px", "render/shot"]
+    table_rows = [[r["size"], r["config"], r["spp"], f"{r['seconds_per_frame']:.2f}", f"{r['stage_wall_s']:.1f}",
+                   f"{r['stage_cpu_s']:.1f}", pct(r, "rms_rel_noise"), pct(r, "rms_rel_raw"), pct(r, "p95_rel_raw"),
+                   pct(r, "rms_rel_partial"), num(r, "render_to_shot", ".2f")] for r in rows]
+    widths = [max(len(str(x)) for x in col) for col in zip(head, *table_rows)]
+    for line in [head] + table_rows:
+        print("  ".join(str(x).rjust(w) if i > 1 else str(x).ljust(w) for i, (x, w) in enumerate(zip(line, widths))))
+    print("noise: per-pixel relative error over fully covered lit pixels against an independent-seed reference, "
+          "its noise removed; partial px: silhouette pixels apart; render/shot: against the shot noise at the "
+          "project's exposure; CPU: the render stage's process and its workers")
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({"rows": rows}, indent=1))
+    out.write_text(json.dumps({"rows": rows, "ref_seed": REF_SEED, "method": "independent seed, per pixel"}, indent=1))
     plot(rows, out.with_suffix(".png"))
     from pipeline import report as rep
 
-    table = rep.table(["size", "config", "spp", "s/frame", "RMS error"],
-                      [[r["size"], r["config"], r["spp"], f"{r['seconds_per_frame']:.2f}",
-                        "" if r["rms_error"] is None else f"{100 * r['rms_error']:.2f} %"] for r in rows], (2, 3, 4))
+    table = rep.table(head, table_rows, tuple(range(2, len(head))))
     html = rep.page("Render benchmark: speed against error", [
         ("Didymos example at 50 km, closest-approach frame", table + rep.img_tag(out.with_suffix(".png").read_bytes()))])
     out.with_suffix(".html").write_text(html)

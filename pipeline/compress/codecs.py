@@ -169,6 +169,11 @@ def _ic(name: str):
     return getattr(imagecodecs, name)
 
 
+def _spng_encode(frame, level):
+    """Lossless PNG by libspng at zlib ``level`` (0-9)."""
+    return bytes(_ic("spng_encode")(np.ascontiguousarray(frame), level=int(6 if level is None else level)))
+
+
 def _aec_encode(frame, level):
     return _ic("aec_encode")(frame, bitspersample=frame.dtype.itemsize * 8)
 
@@ -232,7 +237,7 @@ def _j2k_ratio_encode(frame, ratio):
 
 _CV2, _IC, _EXR = ("opencv-contrib-python-headless",), ("imagecodecs",), ("OpenEXR",)
 # the distributions each codec's codestreams come from (bz2, gzip, lzma, zlib: Python's own modules)
-LIBRARIES = {"png": _CV2, "tiff_deflate": _CV2, "tiff_lzw": _CV2, "jpeg": _CV2, "jpeg2000": _CV2,
+LIBRARIES = {"png": _IC + _CV2, "tiff_deflate": _CV2, "tiff_lzw": _CV2, "jpeg": _CV2, "jpeg2000": _CV2,
              "jpeg2000_ratio": _CV2, "exr": _EXR, "zstd": _IC, "aec": _IC, "jpegls": _IC, "jpegxl": _IC,
              "webp": _IC, "lerc": _IC}
 
@@ -240,8 +245,10 @@ LIBRARIES = {"png": _CV2, "tiff_deflate": _CV2, "tiff_lzw": _CV2, "jpeg": _CV2, 
 def _build(registry) -> None:
     b8, b816 = (8,), (8, 16)
     codecs = [
-        Codec("png", True, b816, Level(0, 9, 9, "zlib effort"), False,
-              _cv2_encode(".png", lambda cv2, l: [cv2.IMWRITE_PNG_COMPRESSION, int(l)]), _cv2_decode, "png"),
+        # libspng (imagecodecs) encodes: its filter choice makes level 6 smaller than libpng's level 9 on noisy
+        # frames at 1/6 of the CPU (benchmarks/bench_png.py); any PNG decoder reads it (OpenCV here)
+        Codec("png", True, b816, Level(0, 9, 6, "zlib effort"), False, _spng_encode, _cv2_decode, "png",
+              version=2),
         Codec("tiff_deflate", True, b816, None, False,
               _cv2_encode(".tiff", lambda cv2, l: [cv2.IMWRITE_TIFF_COMPRESSION, 8]), _cv2_decode, "tif"),
         Codec("tiff_lzw", True, b816, None, False,

@@ -59,7 +59,7 @@ class CompressStage(Stage):
 
     name = "compress"
     title = "Compression"
-    STAGE_VERSION = 2
+    STAGE_VERSION = 3  # 3: the level's cost against the codec's default level measured on the middle frame
     depends_on = ("scene", "render", "compose")
     outputs = {DOWNLINK: "with a downlink budget: fXXXX.png, each frame as received (lost and unsent frames absent)"}
     item_outputs = {"frame.*": "the codestream sent (extension per codec)",
@@ -135,6 +135,7 @@ class CompressStage(Stage):
             return float(np.mean(vals)) if vals else None
 
         downlink = _budget(ctx, folder, items) if ctx.model.compression.downlink.budget is not None else None
+        level_cost = _level_cost(ctx, items)
         rd: dict[str, dict] = {}
         for r in results:
             for point in r["rd"]:
@@ -151,7 +152,7 @@ class CompressStage(Stage):
                     "bpp": mean("bpp", pts), "psnr_db": mean("psnr_db", pts), "ssim": mean("ssim", pts),
                     "altered_percent": mean("altered_percent", pts)} for pts in rd.values()],
             "link_lost_frames": [k for k, e in sorted(items.items()) if e.result.get("link", {}).get("lost")],
-            "downlink": downlink,
+            "downlink": downlink, "level_cost": level_cost,
         }
 
     def report(self, ctx: StageContext, entry) -> list[tuple[str, str]]:
@@ -177,6 +178,15 @@ class CompressStage(Stage):
                      f"{d['frames_sent']} frames sent, {len(d['not_sent'])} not sent, {len(d['lost'])} lost on the link. "
                      + " ".join(d["notes"]) + "</p>")
             html += rep.table(["setting", "frames"], [[k, v] for k, v in d["settings_used"].items()])
+        cost = r.get("level_cost")
+        if cost:
+            verdict = ("costs much and buys little" if cost["cpu_ratio"] >= 2 and cost["size_gain"] < 0.05 else
+                       "worth its cost" if cost["size_gain"] >= 0.05 else "cheap")
+            html += (f"<p class='{'failed' if verdict.startswith('costs') else 'muted'}'>Level {cost['level']:g} against "
+                     f"the default {cost['default']:g} on the middle frame: {cost['cpu_ratio']:.1f}x the encode CPU "
+                     f"({1e3 * cost['cpu_s']:.0f} ms against {1e3 * cost['default_cpu_s']:.0f} ms) for "
+                     f"{100 * cost['size_gain']:.1f} % smaller ({cost['bytes']:,} against {cost['default_bytes']:,} "
+                     f"bytes): {verdict}.</p>")
         if r["uncropped_bytes"] != r["bytes"]:
             html += (f"<p>Cropping to the body: {r['bytes']:,} bytes sent instead of {r['uncropped_bytes']:,} "
                      f"({100 * r['bytes'] / r['uncropped_bytes']:.1f} %).</p>")
@@ -220,6 +230,34 @@ class CompressStage(Stage):
         ax.grid(alpha=0.3)
         ax.legend(fontsize=6)
         return [("Data volume against quality", rep.img_tag(rep.figure_png(fig), "study rate-distortion"))]
+
+
+def _level_cost(ctx, items) -> dict | None:
+    """A lossless codec at a level other than its default: both encoded on the middle frame (as sent), CPU
+    seconds and bytes, so the report can say when a level costs much and buys little."""
+    import numpy as np
+
+    from ..compress.codecs import get_codec
+
+    comp = ctx.model.compression
+    codec = get_codec(comp.codec)
+    if not codec.lossless or codec.level is None or comp.level is None or comp.level == codec.level.default or not items:
+        return None
+    names = sorted(items)
+    name = names[len(names) // 2]
+    frame = science_frame(ctx.upstream["compose"].item(name))
+    window = items[name].result.get("crop")
+    if window:
+        x0, y0, x1, y1 = window
+        frame = np.ascontiguousarray(frame[y0:y1, x0:x1])
+    out = {}
+    for key, level in (("", comp.level), ("default_", codec.level.default)):
+        start = time.process_time()
+        out[f"{key}bytes"] = len(codec.encode(frame, level))
+        out[f"{key}cpu_s"] = time.process_time() - start
+    return {"level": comp.level, "default": codec.level.default, "frame": name, **out,
+            "cpu_ratio": out["cpu_s"] / max(out["default_cpu_s"], 1e-9),
+            "size_gain": 1.0 - out["bytes"] / max(out["default_bytes"], 1)}
 
 
 def _measure(codec, level, frame, body, bits: int, frame_pixels: int):
