@@ -104,3 +104,17 @@ def test_navigation_mapper_without_knowledge_and_bad_sigmas_are_refused(quick_co
                               ("position_sigma", 1000, "no unit"), ("position_sigma", "1 kg", "got unit")]:
         with pytest.raises(ProjectError, match=why):
             project.with_changes({"navigation.enabled": True, f"navigation.{field}": value})
+
+
+def test_colmap_dense_without_cuda_is_one_line(runs):
+    import pycolmap
+
+    if pycolmap.has_cuda:
+        pytest.skip("this pycolmap has CUDA: the refusal does not apply")
+    path, folder, _ = runs
+    other = folder / "colmap.sispo"
+    load_project(path).with_changes({"reconstruction.dense": "colmap"}).save(other)
+    outcome = run_batch(other, cache_dir=folder / "cache", out_dir=folder / "colmap", stages=["reconstruct"])
+    assert outcome.status == "failed"
+    error = outcome.runs[0].error
+    assert "needs a CUDA build of pycolmap" in error and "'patchmatch'" in error and "\n" not in error

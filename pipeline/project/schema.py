@@ -311,14 +311,19 @@ class Reconstruction(Section):
     pose_angle_error: quantity("angle", ge=0.0) = Field(
         "0 deg", description="'known_poses': sigma of the attitude error (per axis) added to the simulated poses.")
     dense: backend_name(DENSE_METHODS, ("none",)) = Field(
-        "sgbm", description="Dense method (pipeline/reconstruct/dense_methods/): 'sgbm': OpenCV semi-global "
-                            "matching on rectified pairs (CPU); 'colmap': COLMAP PatchMatch is not wired in, SGBM "
-                            "runs with a note; 'none'.")
+        "sgbm", description="Dense method (pipeline/reconstruct/dense_methods/): 'patchmatch': multi-view "
+                            "PatchMatch stereo (CPU, numba); 'sgbm': OpenCV semi-global matching on rectified "
+                            "pairs (CPU, fast); 'colmap': COLMAP PatchMatch, needs a CUDA build (refused "
+                            "without); 'none'.")
     dense_baseline: quantity("angle", gt=0.0) = Field("10 deg", description="Target view-angle change of a stereo pair.")
     dense_max_pairs: integer(ge=1, le=100_000) = Field(200, description="Stereo pairs at most (evenly spread).")
     dense_levels: list[integer(ge=0, le=4)] = Field(
         [0], min_length=1, description="Pyramid levels SGBM runs at (0: full resolution, 1: half, 2: quarter); "
                                        "the points of every level are fused.")
+    mvs_sources: integer(ge=1, le=16) = Field(4, description="PatchMatch: source views per reference view.")
+    mvs_iterations: integer(ge=1, le=10) = Field(3, description="PatchMatch: propagation + refinement iterations.")
+    mvs_level: integer(ge=0, le=4) = Field(
+        0, description="PatchMatch: pyramid level it runs at (0: full resolution, 1: half, 2: quarter).")
     mesh: backend_name(MESHERS, ("none",)) = Field(
         "poisson", description="Mesher (pipeline/reconstruct/meshers/): 'poisson' (screened Poisson), or 'none'.")
     poisson_depth: Optional[integer(ge=5, le=14)] = Field(

@@ -97,6 +97,8 @@ class ReconstructStage(Stage):
         say = lambda text: ctx.progress.message(self.name, text)  # noqa: E731
         timings: dict[str, float] = {}
         started = time.monotonic()
+        if cfg.dense != "none" and DENSE_METHODS.get(cfg.dense).unavailable():
+            raise RuntimeError(DENSE_METHODS.get(cfg.dense).unavailable())
         frames = received_frames(ctx.upstream["compress"])
         if len(frames) < 2:
             raise ValueError(f"{len(frames)} of {ctx.model.sampling.frames} frames received (the others lost on the "
@@ -192,22 +194,28 @@ class ReconstructStage(Stage):
     def _surface(self, ctx: StageContext, folder: Path, work: Path, arrays: dict, images: Path, intr,
                  notes: list[str], timings: dict) -> dict:
         """Dense points and the mesh of the chosen model, falling back step by step."""
+        import numpy as np
+
         from ..reconstruct import surface
 
         cfg = ctx.model.reconstruction
         out = {}
         points, view = arrays["points"], arrays["view_dir"]
         source = "sparse"
+        normals = None
         started = time.monotonic()
         if cfg.dense != "none":
             method = DENSE_METHODS.get(cfg.dense)
             ctx.progress.message(self.name, method.title)
-            dense, dense_view, facts = method.points(arrays, images, intr, cfg, ctx.token, notes)
+            dense, dense_view, facts, *estimated = method.points(arrays, images, intr, cfg, ctx.token, notes)
             out["dense"] = facts
             if len(dense) >= MIN_DENSE_POINTS:
                 points, view, source = dense, dense_view, "dense"
+                if estimated:  # the method's own normals, turned towards the cameras
+                    flip = np.einsum("ij,ij->i", estimated[0], dense_view) < 0
+                    normals = np.where(flip[:, None], -estimated[0], estimated[0])
                 surface.write_scalar_ply(folder / DENSE_POINTS, dense,
-                                         surface.oriented_normals(dense, dense_view))
+                                         normals if estimated else surface.oriented_normals(dense, dense_view))
                 out["dense_points"] = int(len(dense))
             else:
                 notes.append(f"dense stereo gave {len(dense)} points (< {MIN_DENSE_POINTS}): meshing the sparse points.")
@@ -216,7 +224,8 @@ class ReconstructStage(Stage):
         mesher = None if cfg.mesh == "none" else MESHERS.get(cfg.mesh)
         if mesher is not None and len(points) >= mesher.min_points:
             ctx.progress.message(self.name, f"{mesher.title} of the {source} points")
-            mesh = mesher.mesh(points, surface.oriented_normals(points, view), work, cfg)
+            mesh = mesher.mesh(points, normals if normals is not None and source == "dense"
+                               else surface.oriented_normals(points, view), work, cfg)
             if mesh is None:
                 notes.append(f"{mesher.title} produced no surface: points only.")
             else:

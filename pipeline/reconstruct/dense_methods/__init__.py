@@ -19,8 +19,13 @@ class DenseMethod(Backend):
 
     title: ClassVar[str] = "dense stereo"
 
+    def unavailable(self) -> str | None:
+        """Why this method cannot run here (one line), checked before the stage starts; None when it can."""
+        return None
+
     def points(self, model: dict, images: Path, intr, cfg, token, notes: list[str]):
-        """``(points (n, 3), view directions (n, 3), facts)`` in the model frame.
+        """``(points (n, 3), view directions (n, 3), facts)`` in the model frame, optionally followed by
+        the points' unit normals (n, 3) when the method estimates them (else PCA normals are used).
 
         ``model`` holds the chosen model's arrays (:func:`pipeline.reconstruct.sfm.model_arrays`), ``images``
         the prepared frames, ``cfg`` the reconstruction section; append plain-language notes to ``notes``.
