@@ -85,3 +85,19 @@ def test_a_unit_running_alone_gets_every_usable_cpu(three_cpus, quick_copy, tmp_
     assert _Single.seen == [("single", 1, 3)]
     assert {s for s in _Probe.seen if s[0] == "item"} == {("item", 1, 3)}
     assert _Probe.seen[-1] == ("combine", 1, 3)
+
+
+def test_render_chunk_size_auto_gives_one_worker_per_job(quick_copy, tmp_path):
+    """'auto' (the default): 40 frames over 3 jobs -> chunks of 14, i.e. 3 workers for the whole run
+    (the old default of 8 frames started 5, each paying Blender's start-up, the mesh and the BVH)."""
+    from pipeline.jobs import CancelToken, Progress
+    from pipeline.stage import StageContext
+    from pipeline.stages.render import RenderStage
+
+    project = load_project(quick_copy).with_changes({"render.chunk_size": "auto"})
+    assert project.model.render.chunk_size == "auto"
+    ctx = StageContext(project, Cache(tmp_path / "c"), "k" * 64, {}, Progress(), CancelToken(), concurrency=3)
+    assert RenderStage().chunk_size(ctx) == 14
+    fixed = project.with_changes({"render.chunk_size": 5})
+    assert RenderStage().chunk_size(StageContext(fixed, Cache(tmp_path / "c"), "k" * 64, {}, Progress(),
+                                                 CancelToken(), concurrency=3)) == 5

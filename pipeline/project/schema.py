@@ -200,8 +200,10 @@ class Render(Section):
     crop_margin: integer(ge=0, le=4096) = Field(
         16, description="Render window: margin around the body's projected box [px] (pixels outside stay black).")
     seed: integer(ge=0) = 0
-    chunk_size: integer(ge=1, le=10_000) = Field(8, description="Frames per render worker.",
-                                                json_schema_extra={"affects_output": False})
+    chunk_size: Union[Literal["auto"], integer(ge=1, le=10_000)] = Field(
+        "auto", description="Frames per render worker; 'auto': the frames split evenly over the jobs, one worker "
+                            "(start-up, mesh, BVH) per job for the whole run.",
+        json_schema_extra={"affects_output": False})
     frame_timeout: Union[Literal["auto"], quantity("time", gt=0)] = Field(
         "auto", description="A worker silent this long per frame is killed; 'auto': 4x the frame's expected time "
                             "(pixels x samples x measured rate), at least 120 s.",

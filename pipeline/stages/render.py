@@ -12,6 +12,7 @@ pixels (``body_box``).
 
 from __future__ import annotations
 
+import math
 import shutil
 from pathlib import Path
 
@@ -62,7 +63,13 @@ class RenderStage(Stage):
         return [f"f{k:04d}" for k in range(ctx.model.sampling.frames)]
 
     def chunk_size(self, ctx: StageContext) -> int:
-        return ctx.model.render.chunk_size
+        """``render.chunk_size``; ``"auto"``: the frames split evenly over the jobs running at once, so each
+        worker pays its fixed cost (Blender start-up, mesh, BVH: ~18 CPU-s on the Didymos mesh) once per
+        run instead of once per 8 frames."""
+        size = ctx.model.render.chunk_size
+        if size == "auto":
+            return max(1, math.ceil(ctx.model.sampling.frames / max(1, ctx.concurrency)))
+        return int(size)
 
     def prepare(self, ctx: StageContext):
         """Mesh arrays (copied for the workers), convex hull and per-frame specs (shared by the chunks)."""
