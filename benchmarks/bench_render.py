@@ -99,7 +99,7 @@ def errors(image: np.ndarray, ref: np.ndarray, spp: int, ref_spp: int, e_per_rad
     noise = raw * np.sqrt((1.0 / spp) / (1.0 / spp + 1.0 / ref_spp))  # the reference's own noise removed
     shot = 1.0 / np.sqrt(np.maximum(r[..., 0] * e_per_radiance, 1e-30))  # relative shot noise per pixel
     ratio = float(np.sqrt(np.mean((rel[full] / shot[full]) ** 2))) * noise / raw if full.any() and raw > 0 else float("nan")
-    return {"rms_rel_raw": raw, "rms_rel_noise": noise,
+    return {"rms_rel_raw": raw, "rms_rel_noise": noise, "reference_limited": 4 * spp > ref_spp,
             "p95_rel_raw": float(np.quantile(np.abs(rel[full]), 0.95)) if full.any() else float("nan"),
             "rms_rel_partial": float(np.sqrt(np.mean(rel[partial] ** 2))) if partial.any() else float("nan"),
             "pixels_full": int(full.sum()), "pixels_partial": int(partial.sum()),
@@ -180,14 +180,16 @@ def main() -> int:
     head = ["size", "config", "spp", "s/frame", "stage wall s", "stage CPU s", "noise (RMS)", "raw vs ref",
             "p95 raw", "partial px", "render/shot"]
     table_rows = [[r["size"], r["config"], r["spp"], f"{r['seconds_per_frame']:.2f}", f"{r['stage_wall_s']:.1f}",
-                   f"{r['stage_cpu_s']:.1f}", pct(r, "rms_rel_noise"), pct(r, "rms_rel_raw"), pct(r, "p95_rel_raw"),
+                   f"{r['stage_cpu_s']:.1f}", pct(r, "rms_rel_noise") + (" *" if r.get("reference_limited") else ""),
+                   pct(r, "rms_rel_raw"), pct(r, "p95_rel_raw"),
                    pct(r, "rms_rel_partial"), num(r, "render_to_shot", ".2f")] for r in rows]
     widths = [max(len(str(x)) for x in col) for col in zip(head, *table_rows)]
     for line in [head] + table_rows:
         print("  ".join(str(x).rjust(w) if i > 1 else str(x).ljust(w) for i, (x, w) in enumerate(zip(line, widths))))
     print("noise: per-pixel relative error over fully covered lit pixels against an independent-seed reference, "
           "its noise removed; partial px: silhouette pixels apart; render/shot: against the shot noise at the "
-          "project's exposure; CPU: the render stage's process and its workers")
+          "project's exposure; CPU: the render stage's process and its workers; *: fewer than 4x the samples in the "
+          "reference, the figure is mostly the reference's noise (raise --ref-spp)")
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps({"rows": rows, "ref_seed": REF_SEED, "method": "independent seed, per pixel"}, indent=1))
