@@ -82,7 +82,7 @@ def _run_items(stage: Stage, ctx: StageContext, record: StageRecord, force: bool
     for item in items:
         if force:
             ctx.cache.drop(item_key(ctx.key, item))
-        entry = None if force else ctx.cache.get(item_key(ctx.key, item))
+        entry = None if force else ctx.cache.get(item_key(ctx.key, item), f"{stage.name} item {item}")
         if entry is not None:
             done[item] = entry
             record.items_cached += 1
@@ -108,6 +108,15 @@ def _run_items(stage: Stage, ctx: StageContext, record: StageRecord, force: bool
         first = next(iter(failures.items()))
         raise StageFailed(stage.name, f"{len(failures)} of {len(items)} items failed; first: {first[0]}: {first[1]}")
     return {item: done[item] for item in items}
+
+
+def _items_intact(stage: Stage, cache: Cache, entry: Entry) -> bool:
+    """True when every item the stage entry lists is in the cache and verifies (damaged ones are quarantined)."""
+    intact = True
+    for name, key in sorted(entry.meta.get("items", {}).items()):
+        if cache.get(key, f"{stage.name} item {name}") is None:
+            intact = False  # go on: every damaged item is reported and quarantined now, not one per run
+    return intact
 
 
 def _cached_record(stage: Stage, record: StageRecord, cached: Entry, progress: Progress) -> None:
@@ -137,8 +146,8 @@ def run_stage(stage: Stage, project, cache: Cache, upstream: dict[str, Entry], p
         cache.drop(record.key)  # --force replaces the entry instead of keeping the first one written
     try:
         with executor.claim(record.key):  # runs of a study that share this stage compute it once
-            cached = None if force else cache.get(record.key)
-            if cached is not None:
+            cached = None if force else cache.get(record.key, stage.name)
+            if cached is not None and _items_intact(stage, cache, cached):
                 _cached_record(stage, record, cached, progress)
                 return record
             items = stage.items(ctx)
@@ -148,7 +157,10 @@ def run_stage(stage: Stage, project, cache: Cache, upstream: dict[str, Entry], p
             else:
                 item_entries = _run_items(stage, ctx, record, force, items, executor)
             token.check()
-            record.entry = executor.finalize(stage, ctx, item_entries)
+            if cached is not None and sorted(item_entries) == cached.item_names():
+                record.entry = cached  # only items were damaged: recomputed byte-identical, the stage entry stands
+            else:
+                record.entry = executor.finalize(stage, ctx, item_entries)
         record.status = "done"
         if items is None:
             progress.advance(stage.name)

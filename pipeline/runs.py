@@ -109,6 +109,7 @@ def drive(runs: list[StudyRun], graph: Graph, cache: Cache, *, executor, token: 
         cancel are left out).
     """
     check_stages(graph, stages)
+    cache.begin_run()  # every entry this run uses is verified on its first use, once
     width = min(len(runs), executor.parallel_runs)
 
     def _one(run: StudyRun) -> RunResult | None:

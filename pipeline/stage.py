@@ -295,4 +295,4 @@ def commit_stage(stage: Stage, ctx: StageContext, item_entries: dict[str, Entry]
         check_outputs(stage, writer.folder, stage.outputs, "stage")
         writer.items = {item: e.key for item, e in item_entries.items()}
         writer.refs = dict(ctx.refs)  # sub-results the stage cached on its own stay referenced for gc
-    return ctx.cache.get(ctx.key)
+    return ctx.cache.committed(ctx.key)  # done only with a readable entry

@@ -71,7 +71,7 @@ def stage_states(project, graph: Graph, cache: Cache) -> dict[str, StageState]:
         except (OSError, ValueError) as exc:
             states[name] = StageState(name, "", None, f"{type(exc).__name__}: {exc}")
             continue
-        states[name] = StageState(name, key, cache.get(key))
+        states[name] = StageState(name, key, cache.peek(key))  # metadata checked; a run hashes the files
     return states
 
 

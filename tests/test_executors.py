@@ -89,8 +89,9 @@ def assert_complete(root: Path) -> None:
     """Every visible entry is whole: entry.json present and every listed file has its recorded hash."""
     for folder in (root / "objects").glob("*/*"):
         meta = json.loads((folder / "entry.json").read_text())
-        for name, digest in meta["files"].items():
-            assert sha256_file(folder / name) == digest, f"{folder.name}/{name}"
+        for name, info in meta["files"].items():
+            assert sha256_file(folder / name) == info["sha256"], f"{folder.name}/{name}"
+            assert (folder / name).stat().st_size == info["size"], f"{folder.name}/{name}"
 
 
 def summaries(outcome) -> dict:
