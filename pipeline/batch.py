@@ -22,8 +22,8 @@ import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .cache import Cache, Entry
-from .fsutil import atomic_write_text
+from .cache import Cache, Entry, default_cache_dir
+from .fsutil import atomic_write_text, check_writable_dir
 from .graph import Graph, StageRecord
 from .jobs import CancelToken, Progress
 from .manifest import build_manifest
@@ -64,8 +64,8 @@ class BatchOutcome:
         return "failed" if "failed" in states else "ok"
 
 
-def prepare_results_dir(folder: Path) -> None:
-    """Create ``folder`` or check it is ours; never write into a user's folder."""
+def check_results_dir(folder: Path) -> None:
+    """Raise :class:`ProjectError` unless ``folder`` is absent, empty or ours, and writable (creates nothing)."""
     if folder.exists():
         if not folder.is_dir():
             raise ProjectError(f"output folder {folder} is a file")
@@ -74,15 +74,24 @@ def prepare_results_dir(folder: Path) -> None:
                 f"output folder {folder} exists and was not made by SISPO Studio; "
                 "choose another output.dir or empty it"
             )
+    try:
+        check_writable_dir(folder, "output folder")
+    except NotADirectoryError as exc:
+        raise ProjectError(str(exc)) from None
+
+
+def prepare_results_dir(folder: Path) -> None:
+    """Create ``folder`` or check it is ours; never write into a user's folder."""
+    check_results_dir(folder)
     folder.mkdir(parents=True, exist_ok=True)
     (folder / MARKER).write_text("This folder is managed by SISPO Studio; its content is rewritten by batch runs.\n")
 
 
-def _link_tree(src: Path, dst: Path) -> None:
-    for path in src.rglob("*"):
-        if path.is_dir() or path.name == "entry.json":
-            continue
-        target = dst / path.relative_to(src)
+def _link_tree(entry: Entry, dst: Path) -> None:
+    """Link the files the entry lists (and verified), never a stray file put into its folder."""
+    for name in sorted(entry.meta.get("files", {})):
+        path = entry.path / name
+        target = dst / name
         target.parent.mkdir(parents=True, exist_ok=True)
         try:
             os.link(path, target)
@@ -91,15 +100,23 @@ def _link_tree(src: Path, dst: Path) -> None:
 
 
 def materialize(entry: Entry, cache: Cache, folder: Path) -> None:
-    """Expose a stage entry (and its items) under ``folder`` as hard links (copies across filesystems)."""
+    """Expose a stage entry (and its items) under ``folder`` as read-only hard links (copies across filesystems).
+
+    Entry files are 0444, and so are their links: a result cannot be edited in place by accident, and one
+    edited anyway fails its SHA-256 on the next run and is recomputed.
+
+    Raises
+    ------
+    FileNotFoundError
+        An item the entry lists is not in the cache (a results folder is never written with a frame missing).
+    """
+    items = {item: entry.item(item) for item in entry.item_names()}  # every item, verified, before any link
     if folder.exists():
         shutil.rmtree(folder)
     folder.mkdir(parents=True)
-    _link_tree(entry.path, folder)
-    for item, key in entry.meta.get("items", {}).items():
-        item_entry = cache.get(key)
-        if item_entry is not None:
-            _link_tree(item_entry.path, folder / "items" / item)
+    _link_tree(entry, folder)
+    for item, item_entry in items.items():
+        _link_tree(item_entry, folder / "items" / item)
 
 
 def _run_report(run: StudyRun, graph: Graph, result: RunResult, manifest: dict, cache: Cache,
@@ -138,16 +155,46 @@ def _project_table(run: StudyRun) -> str:
 
 def _write_run(result: RunResult, folder: Path, graph: Graph, cache: Cache, *, progress, token, argv,
                executor) -> RunOutcome:
-    """The results folder of one finished (or failed, or cancelled) run."""
+    """The results folder of one finished (or failed, or cancelled) run.
+
+    A folder that cannot be written (disk full, permissions) fails the run with one line, and the
+    manifest is still written if it fits.
+    """
+    try:
+        return _write_run_files(result, folder, graph, cache, progress=progress, token=token, argv=argv,
+                                executor=executor)
+    except OSError as exc:
+        why = f"cannot write the results folder {folder}: {exc.strerror or exc}"
+        log.error(why)
+        result.status, result.error = "failed", f"{result.error}; {why}" if result.error else why
+        try:
+            manifest = build_manifest(result.run.project, result.run.run_id, result.run.label, result.records,
+                                      result.started, "failed", str(cache.root), argv)
+            manifest["error"] = result.error
+            atomic_write_text(folder / "manifest.json", json.dumps(manifest, indent=1))
+        except OSError:
+            pass  # the disk is full: the one line on stderr is all that can be said
+        return RunOutcome(result.run, folder, result.records, "failed", result.error)
+
+
+def _write_run_files(result: RunResult, folder: Path, graph: Graph, cache: Cache, *, progress, token, argv,
+                     executor) -> RunOutcome:
     run, records, status = result.run, result.records, result.status
     prepare_results_dir(folder)
     for r in records:
         if r.entry is not None:
-            materialize(r.entry, cache, folder / "stages" / r.name)
+            try:
+                materialize(r.entry, cache, folder / "stages" / r.name)
+            except (FileNotFoundError, KeyError) as exc:  # damaged after the stage ran: the run cannot be trusted
+                r.status, r.error = "failed", f"results folder: {exc}"
+                status = "failed"
+                result.status, result.error = "failed", result.error or f"{r.name}: {r.error}"
     manifest = build_manifest(run.project, run.run_id, run.label, records, result.started, status, str(cache.root),
                               argv)
     manifest["executor"] = executor.describe()  # where the tasks ran; never part of a cache key
     manifest["results_layout"] = RESULTS_LAYOUT
+    if cache.damaged:
+        manifest["cache_damaged"] = list(cache.damaged)  # entries found damaged, quarantined and recomputed
     atomic_write_text(folder / "manifest.json", json.dumps(manifest, indent=1))
     summary = {"run_id": run.run_id, "label": run.label, "status": status, "error": result.error,
                "overrides": run.overrides,
@@ -172,6 +219,15 @@ def _study_report(project, graph: Graph, results: list[RunResult], outcomes: lis
         sections = [("Study runs", body)] + study_sections(graph, results)
     return rep.page(project.model.project.name, sections,
                     subtitle=f"{len(outcomes)} runs ({project.model.study.mode} of {len(project.model.study.axes)} axes)")
+
+
+def ref_name(project) -> str:
+    """The cache ref of a project file: a hash of its resolved path plus its (capped) file name."""
+    import hashlib
+
+    where = str(project.path.resolve()) if project.path else f"unsaved:{project.model.project.name}"
+    stem = project.path.stem if project.path else "unsaved"
+    return f"{hashlib.sha256(where.encode('utf-8', 'surrogatepass')).hexdigest()[:16]}-{stem[:48]}"
 
 
 def run_batch(path: str | os.PathLike, *, stages: list[str] | None = None, force: bool = False, jobs: int = 1,
@@ -204,6 +260,11 @@ def run_batch(path: str | os.PathLike, *, stages: list[str] | None = None, force
     check_stages(graph, stages)
     runs = expand_study(project)
     root = Path(out_dir).resolve() if out_dir is not None else project.output_dir
+    try:  # both checked before either is created
+        check_writable_dir(cache_dir if cache_dir is not None else default_cache_dir(), "cache folder")
+    except NotADirectoryError as exc:
+        raise ProjectError(str(exc)) from None
+    check_results_dir(root)
     cache = Cache(cache_dir)
     if executor is None:
         from .executors import LocalExecutor
@@ -225,8 +286,10 @@ def run_batch(path: str | os.PathLike, *, stages: list[str] | None = None, force
                     force=force, jobs=jobs, on_done=_done)
     outcome.runs = [written[r.run.run_id] for r in results]
     keys = [r.key for o in outcome.runs for r in o.records if r.entry is not None]
-    cache.put_ref(f"{project.model.project.name}-{project.path.stem if project.path else 'unsaved'}", keys,
-                  {"project": project.path.name if project.path else None})
+    # one ref per project file (by its resolved path, so two quick.sispo in different folders keep their
+    # own); a partial run (--stages) adds its keys to the file's ref instead of replacing the full run's
+    cache.put_ref(ref_name(project), keys, {"project": str(project.path.resolve()) if project.path else None},
+                  merge=bool(stages))
     if len(runs) > 1:
         atomic_write_text(root / "summary.json", json.dumps({
             "study": project.model.project.name, "mode": project.model.study.mode,

@@ -29,6 +29,7 @@ SISPO Studio: mission analysis for spacecraft fly-bys of small bodies.
                                      convert a SISPO 0.1.0 definition.json
   sispo cache gc [--cache DIR]       delete cache entries no project run uses
   sispo cache info [--cache DIR]     show cache location and size
+  sispo cache verify [--repair]      check every cache entry's checksums (--repair quarantines damaged ones)
   sispo examples [DIR]               copy the example projects into DIR (default ./sispo-examples)
 """
 
@@ -82,9 +83,11 @@ def _sub_parser(command: str) -> argparse.ArgumentParser:
         parser.add_argument("folder", nargs="?", default="sispo-examples", help="where to copy them")
         parser.add_argument("--overwrite", action="store_true", help="replace example files already there")
     elif command == "cache":
-        parser.add_argument("action", choices=["gc", "info"])
+        parser.add_argument("action", choices=["gc", "info", "verify"])
         parser.add_argument("--cache", metavar="DIR")
-        parser.add_argument("--dry-run", action="store_true")
+        parser.add_argument("--dry-run", action="store_true", help="gc: only say what would be removed")
+        parser.add_argument("--repair", action="store_true",
+                            help="verify: move damaged entries to quarantine/ (the next run recomputes them)")
     return parser
 
 
@@ -145,6 +148,10 @@ def cmd_batch(args, argv: list[str]) -> int:
     except KeyboardInterrupt:
         print("sispo: aborted", file=sys.stderr)
         return EXIT_CANCELLED
+    except OSError as exc:  # disk full or a folder gone mid-run: one line, never a traceback
+        where = f" ({exc.filename})" if getattr(exc, "filename", None) else ""
+        print(f"sispo: error: {exc.strerror or exc}{where}", file=sys.stderr)
+        return EXIT_STAGE_FAILED
     for run in outcome.runs:
         line = f"{run.run.run_id}: {run.status}"
         line += "".join(f"  {r.name} {'cached' if r.cache_hit else r.status} {r.seconds:.2f}s" for r in run.records)
@@ -217,6 +224,21 @@ def cmd_cache(args) -> int:
         keys = cache.keys()
         size = sum(f.stat().st_size for f in cache.objects.rglob("*") if f.is_file())
         print(f"cache: {cache.root}\nentries: {len(keys)}\nsize: {size / 1e6:.1f} MB")
+        return EXIT_OK
+    if args.action == "verify":
+        checked = len(list(cache.objects.glob("*/*")))
+        bad = cache.verify(repair=args.repair)
+        for key, label, reason in bad:
+            print(f"damaged: {label}: {reason}")
+        damaged = len({key for key, _, _ in bad})
+        if bad and args.repair:
+            print(f"{checked} entries checked, {damaged} damaged: quarantined (the next run recomputes them)")
+            return EXIT_OK
+        print(f"{checked} entries checked, {damaged} damaged")
+        if bad:
+            print("sispo: cache has damaged entries; run `sispo cache verify --repair` (or just run: damaged "
+                  "entries are recomputed on use)", file=sys.stderr)
+            return EXIT_STAGE_FAILED
         return EXIT_OK
     stats = cache.gc(dry_run=args.dry_run)
     verb = "would remove" if args.dry_run else "removed"

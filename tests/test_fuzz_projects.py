@@ -81,3 +81,66 @@ def test_mutated_projects_fail_cleanly(tmp_path_factory, name, choice, value, ke
     assert code in ((0, 2) if argv[0] == "validate" else (0, 2, 3)), (code, err)
     if code in (2, 3):
         assert len(err.strip().splitlines()) == 1, err
+
+
+# Hostile cases of issue #14: deep nesting, absurd finite values, input paths. Each must end in exit 2 with one
+# line naming what is wrong (never exit 0 with the value accepted, never a traceback).
+DEPTHS = st.integers(40, 6000)
+NESTERS = st.sampled_from([
+    lambda n: "x = " + "[" * n + "]" * n,
+    lambda n: "x = " + "{a = " * n + "1" + "}" * n,
+    lambda n: "[" + ".".join(["a"] * n) + "]\nb = 1",
+    lambda n: "x = " + "[{a = " * (n // 2) + "1" + "}]" * (n // 2),
+])
+
+
+@settings(max_examples=25, deadline=None)
+@given(depth=DEPTHS, nester=NESTERS)
+def test_deep_nesting_fails_cleanly(tmp_path_factory, depth, nester):
+    path = tmp_path_factory.mktemp("deep") / "deep.sispo"
+    path.write_text(TEXTS["quick.sispo"] + "\n" + nester(depth) + "\n")
+    code, err = _run(["validate", str(path)])
+    assert code == 2 and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+    assert "nesting too deep" in err
+
+
+ABSURD_FIELDS = {  # field -> (section, key, unit): finite values far outside any mission
+    "encounter.distance": ("encounter", "distance", "km"), "instrument.focal_length": ("instrument", "focal_length", "mm"),
+    "orbit.a": ("orbit", "a", "au"), "sampling.duration": ("sampling", "duration", "s"),
+    "sampling.exposure": ("sampling", "exposure", "s"), "encounter.speed": ("encounter", "speed", "km/s"),
+    "instrument.pixel_pitch": ("instrument", "pixel_pitch", "um"), "body.diameter": ("body", "diameter", "m"),
+    "instrument.aperture": ("instrument", "aperture", "mm"),
+}
+
+
+@settings(max_examples=60, deadline=None)
+@given(field=st.sampled_from(sorted(ABSURD_FIELDS)),
+       exponent=st.one_of(st.integers(-323, -30), st.integers(30, 308)), mantissa=st.floats(1.0, 9.99))
+def test_absurd_finite_values_fail_cleanly(tmp_path_factory, field, exponent, mantissa):
+    section, key, unit = ABSURD_FIELDS[field]
+    doc = tomlkit.parse(TEXTS["quick.sispo"])
+    doc[section][key] = f"{mantissa:.3f}e{exponent} {unit}"
+    path = tmp_path_factory.mktemp("absurd") / "absurd.sispo"
+    path.write_text(tomlkit.dumps(doc))
+    code, err = _run(["validate", str(path)])
+    assert code == 2 and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+    assert field in err or field.split(".")[0] in err, err
+
+
+@settings(max_examples=40, deadline=None)
+@given(value=st.one_of(
+    st.sampled_from(["/etc/passwd", "../../x.obj", "..", ".", "/", "a/../../b.obj", "//etc/hostname", "~/x.obj"]),
+    st.text(alphabet=st.sampled_from(["a", ".", "/", "\0", "\\", " "]), min_size=1, max_size=12)))
+def test_input_paths_fail_cleanly(tmp_path_factory, value):
+    doc = tomlkit.parse(TEXTS["quick.sispo"])
+    doc["body"]["shape"] = "file"
+    doc["body"]["shape_file"] = value
+    path = tmp_path_factory.mktemp("paths") / "paths.sispo"
+    path.write_text(tomlkit.dumps(doc))
+    code, err = _run(["validate", str(path)])
+    assert "Traceback" not in err
+    if code == 0:  # a name inside the project folder (not there yet: the scene stage names it) is fine
+        resolved = (path.parent / value).resolve()
+        assert "\0" not in value and resolved != path.parent and path.parent in resolved.parents, value
+    else:
+        assert code == 2 and len(err.strip().splitlines()) == 1 and "body.shape_file" in err, (value, err)

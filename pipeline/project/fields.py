@@ -16,7 +16,7 @@ from typing import Annotated, Any
 from pydantic import BeforeValidator, Field, PlainSerializer
 
 from ..timescales import Epoch, parse_epoch
-from ..units import Bound, parse_quantity
+from ..units import Bound, parse_quantity, si_unit
 
 COSMETIC = {"affects_output": False}
 
@@ -56,7 +56,8 @@ def backend_name(registry, extra: tuple[str, ...] = ()):
     return Annotated[str, BeforeValidator(_check), choices]
 
 
-def quantity(dimension: str, *, gt=None, ge=None, lt=None, le=None, nonzero: bool = False):
+def quantity(dimension: str, *, gt=None, ge=None, lt=None, le=None, nonzero: bool = False,
+             sane: tuple[float, float, str] | None = None):
     """Annotated float type parsed from ``"<number> <unit>"`` text into SI.
 
     Parameters
@@ -67,6 +68,10 @@ def quantity(dimension: str, *, gt=None, ge=None, lt=None, le=None, nonzero: boo
         Bounds on the SI value.
     nonzero : bool
         Reject exactly zero (used where a sign is meaningful, e.g. semi-major axis).
+    sane : (low, high, reason), optional
+        The physically meaningful range of the SI value and why: a finite value outside it
+        (``1e300 km``, ``1e-320 mm``) is refused with the range and the reason instead of
+        reaching a stage that would overflow or divide by it.
     """
     bound = Bound(gt=gt, ge=ge, lt=lt, le=le)
 
@@ -74,6 +79,10 @@ def quantity(dimension: str, *, gt=None, ge=None, lt=None, le=None, nonzero: boo
         si = parse_quantity(value, dimension, bound)
         if nonzero and si == 0.0:
             raise ValueError(f"expected a non-zero {dimension}")
+        if sane is not None and not sane[0] <= abs(si) <= sane[1]:
+            unit = si_unit(dimension)
+            raise ValueError(f"expected {sane[0]:g} {unit} to {sane[1]:g} {unit}{' in magnitude' if nonzero else ''}: "
+                             f"{sane[2]}")
         return si
 
     return Annotated[float, BeforeValidator(_parse)]

@@ -23,12 +23,33 @@ from .validate import ProjectError, validate_raw
 MAX_PROJECT_BYTES = 16 * 1024 * 1024
 
 
+MAX_NESTING = 32  # a project is a few levels deep (section.table.array); far deeper is hostile or broken
+
+
+def check_nesting(value: Any, limit: int = MAX_NESTING) -> None:
+    """Raise :class:`ProjectError` when tables/arrays nest deeper than ``limit`` (checked without recursion)."""
+    stack = [(value, 0, "")]
+    while stack:
+        node, depth, where = stack.pop()
+        if depth > limit:
+            raise ProjectError(f"nesting too deep: more than {limit} levels of tables or arrays at "
+                               f"{where[:80] or 'the top'}{'...' if len(where) > 80 else ''}")
+        if isinstance(node, dict):
+            stack.extend((v, depth + 1, f"{where}.{k}" if where else str(k)) for k, v in node.items())
+        elif isinstance(node, list):
+            stack.extend((v, depth + 1, f"{where}[{i}]") for i, v in enumerate(node))
+
+
 def parse_text(text: str) -> dict:
-    """Parse TOML text into a plain mapping; malformed TOML becomes a one-line ProjectError."""
+    """Parse TOML text into a plain mapping; malformed or absurdly nested TOML becomes a one-line ProjectError."""
     try:
-        return tomllib.loads(text)
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ProjectError(f"malformed TOML: {str(exc).splitlines()[0]}") from None
+    except RecursionError:  # tomllib parses nested arrays and inline tables recursively
+        raise ProjectError(f"nesting too deep: arrays or inline tables nest far beyond {MAX_NESTING} levels") from None
+    check_nesting(data)
+    return data
 
 
 def read_text(path: str | os.PathLike) -> str:
@@ -75,6 +96,40 @@ def check_output_dir(model: ProjectModel, project_dir: Path) -> Path:
             "output.dir",
         )
     return resolved
+
+
+def resolve_input(raw: str, field_path: str, model: ProjectModel, project_dir: Path, kind: str = "file") -> Path:
+    """Resolve an input file path of the project and check it may be read.
+
+    Inputs are confined like outputs: a path outside the project folder (absolute, ``..``, or a
+    symlink pointing out) is refused unless ``output.allow_outside = true``, so no file outside is
+    read or hashed without that permission.
+
+    Raises
+    ------
+    ProjectError
+        NUL byte, outside the project folder, or a folder instead of a file (one line naming the field).
+    """
+    if not isinstance(raw, str) or not raw.strip() or "\x00" in raw:
+        raise ProjectError(f"{field_path} = {raw!r}: expected a file name", field_path)
+    p = Path(raw)
+    base = project_dir.resolve()
+    resolved = (base / p).resolve() if not p.is_absolute() else p.resolve()
+    inside = resolved == base or base in resolved.parents
+    if not inside and not model.output.allow_outside:
+        raise ProjectError(f"{field_path} = {raw!r}: expected a file inside the project folder "
+                           "(set output.allow_outside = true to read files elsewhere)", field_path)
+    if resolved.is_dir():
+        raise ProjectError(f"{field_path} = {raw!r}: is a folder, not a {kind}", field_path)
+    return resolved
+
+
+def check_inputs(model: ProjectModel, project_dir: Path) -> None:
+    """Check every input path of the project (see :func:`resolve_input`); nothing is read."""
+    if model.body.shape == "file" and model.body.shape_file:
+        resolve_input(model.body.shape_file, "body.shape_file", model, project_dir, "mesh")
+    if model.sensor.psf == "kernel" and model.sensor.psf_kernel_file:
+        resolve_input(model.sensor.psf_kernel_file, "sensor.psf_kernel_file", model, project_dir, "PSF kernel file")
 
 
 @dataclass
@@ -204,6 +259,7 @@ def project_from_raw(raw: dict, path: Path | None = None) -> Project:
     model = validate_raw(migrated)
     project = Project(raw=migrated, model=model, path=Path(path) if path else None, migrations=applied)
     check_output_dir(model, project.directory)
+    check_inputs(model, project.directory)
     return project
 
 
@@ -218,4 +274,35 @@ def load_project(path: str | os.PathLike) -> Project:
     text = read_text(path)
     project = project_from_raw(parse_text(text), Path(path))
     project.text = text
+    check_mesh_file(project)
     return project
+
+
+def check_mesh_file(project: Project) -> None:
+    """Refuse a user mesh (``body.shape = 'file'``) that cannot be a body: no volume, NaN vertices.
+
+    Read once per project file (not per study run); a missing or unreadable file is left to the scene
+    stage, which names it.
+    """
+    body = project.model.body
+    if body.shape != "file" or not body.shape_file:
+        return
+    path = resolve_input(body.shape_file, "body.shape_file", project.model, project.directory, "mesh")
+    if not path.is_file():
+        return
+    import numpy as np
+    import trimesh
+
+    from ..scene.shapes import mesh_problem
+
+    try:
+        loaded = trimesh.load(str(path), force="mesh", process=False)
+    except Exception as exc:  # a mesh library's parse error, whatever its type: one line
+        raise ProjectError(f"body.shape_file = {body.shape_file!r}: not a mesh trimesh can read "
+                           f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})",
+                           "body.shape_file") from None
+    if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
+        raise ProjectError(f"body.shape_file = {body.shape_file!r}: no triangle mesh found", "body.shape_file")
+    problem = mesh_problem(np.asarray(loaded.vertices, dtype=np.float64), np.asarray(loaded.faces))
+    if problem:
+        raise ProjectError(f"body.shape_file = {body.shape_file!r}: {problem}", "body.shape_file")

@@ -62,7 +62,8 @@ class Body(Section):
     shape: str = Field("procedural", description="'procedural', 'file', or a shipped model name.")
     shape_file: Optional[str] = Field(None, description="Mesh file (OBJ/PLY/STL/glTF) when shape = 'file'.")
     shape_unit: Literal["m", "km"] = Field("km", description="Length unit of the vertices in shape_file.")
-    diameter: Length = Field(..., description="Volume-equivalent diameter [m].")
+    diameter: quantity("length", gt=0.0, sane=(0.1, 1e7, "a small body from a 10 cm boulder to a 10 000 km world")) = Field(
+        ..., description="Volume-equivalent diameter [m].")
     axis_ratios: tuple[number(gt=0, le=1), number(gt=0, le=1)] = Field(
         (0.9, 0.75), description="b/a and c/a of the procedural shape."
     )
@@ -102,7 +103,9 @@ class Orbit(Section):
 
     frame: Literal["ecliptic_j2000", "icrf"] = "ecliptic_j2000"
     epoch: EpochField = Field(..., description="Epoch of the elements (with time scale).")
-    a: quantity("length", nonzero=True) = Field(..., description="Semi-major axis [m]; negative for e > 1.")
+    a: quantity("length", nonzero=True, sane=(1e7, 1e16, "a heliocentric orbit between 10 000 km and about "
+                                                        "67 000 au")) = Field(
+        ..., description="Semi-major axis [m]; negative for e > 1.")
     e: number(ge=0, le=1e3) = Field(..., description="Eccentricity.")
     i: Inclination = Field(..., description="Inclination [rad].")
     omega: Angle = Field(..., description="Argument of periapsis [rad].")
@@ -118,6 +121,10 @@ class Orbit(Section):
             raise ValueError(f"orbit.a = {self.a:g} m: expected a < 0 for a hyperbola (e > 1), a = -q/(e-1)")
         if self.e == 1:
             raise ValueError("orbit.e = 1: a parabola has no semi-major axis; use e = 1 +/- 1e-9")
+        perihelion = abs(self.a * (1.0 - self.e))
+        if perihelion < 1e7:
+            raise ValueError(f"orbit.a = {self.a:g} m with e = {self.e:g}: perihelion {perihelion:g} m is inside "
+                             "10 000 km of the central body's centre (not an orbit the ephemeris can follow)")
         return self
 
 
@@ -125,8 +132,11 @@ class Encounter(Section):
     """The spacecraft's fly-by relative to the body."""
 
     date: EpochField = Field(..., description="Closest-approach date (with time scale).")
-    distance: Length = Field(..., description="Closest-approach distance from the body centre [m].")
-    speed: Speed = Field(..., description="Relative speed [m/s].")
+    distance: quantity("length", gt=0.0, sane=(1e-3, 1e12, "a closest approach within 1e9 km (6.7 au) of the body")) = Field(
+        ..., description="Closest-approach distance from the body centre [m].")
+    speed: quantity("speed", gt=0.0, sane=(1e-3, 1e6, "a relative speed from 1 mm/s to 1000 km/s (fly-bys are "
+                                                        "below 100 km/s)")) = Field(
+        ..., description="Relative speed [m/s].")
     approach: Literal["body_velocity", "vector", "radec"] = "body_velocity"
     approach_vector: Optional[tuple[float, float, float]] = None
     approach_ra: Optional[Angle] = None
@@ -148,12 +158,14 @@ class Encounter(Section):
 class Sampling(Section):
     """Frame times around closest approach."""
 
-    duration: Duration = Field(..., description="Total time span, centred on closest approach [s].")
+    duration: quantity("time", gt=0.0, sane=(1e-6, 3.2e8, "a frame sequence from 1 us to about 10 years")) = Field(
+        ..., description="Total time span, centred on closest approach [s].")
     frames: integer(ge=1, le=100_000) = Field(..., description="Number of frames.")
     mode: Literal["linear", "sinh", "list"] = "linear"
     slowmotion_factor: number(gt=0, le=1e6) = Field(10.0, description="Time compression near CA for mode 'sinh'.")
     times: Optional[list[quantity("time")]] = Field(None, description="Explicit times from CA for mode 'list' [s].")
-    exposure: Duration = Field("1 ms", description="Exposure time per frame [s].")
+    exposure: quantity("time", gt=0.0, sane=(1e-9, 1e5, "an exposure from 1 ns to about a day")) = Field(
+        "1 ms", description="Exposure time per frame [s].")
 
     @model_validator(mode="after")
     def _times_for_list(self) -> "Sampling":
@@ -177,10 +189,14 @@ class Instrument(Section):
 
     width: integer(ge=1, le=16384) = Field(..., description="Image width [px].")
     height: integer(ge=1, le=16384) = Field(..., description="Image height [px].")
-    pixel_pitch: Length = Field(..., description="Pixel pitch [m].")
-    focal_length: Length = Field(..., description="Focal length [m].")
-    aperture: Length = Field(..., description="Aperture diameter [m].")
-    wavelength: Length = Field("550 nm", description="Central wavelength [m].")
+    pixel_pitch: quantity("length", gt=0.0, sane=(1e-7, 1e-2, "a detector pixel from 0.1 um to 1 cm")) = Field(
+        ..., description="Pixel pitch [m].")
+    focal_length: quantity("length", gt=0.0, sane=(1e-4, 100.0, "a camera focal length from 0.1 mm to 100 m")) = Field(
+        ..., description="Focal length [m].")
+    aperture: quantity("length", gt=0.0, sane=(1e-4, 100.0, "an aperture from 0.1 mm to 100 m")) = Field(
+        ..., description="Aperture diameter [m].")
+    wavelength: quantity("length", gt=0.0, sane=(1e-8, 1e-3, "a wavelength from 10 nm (UV) to 1 mm")) = Field(
+        "550 nm", description="Central wavelength [m].")
     quantum_efficiency: number(gt=0, le=1) = 0.25
     bit_depth: integer(ge=1, le=16) = 8
 
@@ -371,7 +387,8 @@ class Output(Section):
     """Where results go; does not affect results themselves."""
 
     dir: str = cosmetic("results", "Results folder, relative to the project file.")
-    allow_outside: bool = cosmetic(False, "Allow 'dir' outside the project folder.")
+    allow_outside: bool = cosmetic(False, "Allow 'dir', and input files (body.shape_file, sensor.psf_kernel_file), "
+                                          "outside the project folder.")
     previews: bool = Field(True, description="Write 8-bit preview images beside the science frames.")
     infobox: bool = Field(False, description="Print date and distance on previews (never on science frames).")
     report: bool = cosmetic(True, "Write report.html.")
@@ -405,6 +422,14 @@ class ProjectModel(Section):
     output: Output = Output()
     study: Study = Study()
 
+
+    @model_validator(mode="after")
+    def _approach_outside_body(self) -> "ProjectModel":
+        radius = self.body.diameter / 2.0  # volume-equivalent: every shape reaches at least this far somewhere
+        if self.encounter.distance <= radius:
+            raise ValueError(f"encounter.distance = {self.encounter.distance:g} m: the closest approach is inside the "
+                             f"body (volume-equivalent radius {radius:g} m); expected a distance above the radius")
+        return self
 
     @model_validator(mode="before")
     @classmethod

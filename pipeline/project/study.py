@@ -11,11 +11,14 @@ from __future__ import annotations
 
 import copy
 import itertools
+import math
 from dataclasses import dataclass
 
 from ..canonical import content_key
 from .io import Project, project_from_raw, set_path
 from .validate import ProjectError
+
+MAX_RUNS = 10_000  # runs one study may expand to
 
 
 @dataclass(frozen=True)
@@ -66,6 +69,14 @@ def expand_study(project: Project) -> list[StudyRun]:
         lengths = {len(axes[n]) for n in names}
         if len(lengths) != 1:
             raise ProjectError("study.axes: mode = 'zip' needs lists of equal length", "study.axes")
+        count = lengths.pop()
+    else:
+        count = math.prod(len(axes[n]) for n in names)
+    if count > MAX_RUNS:  # counted before anything is expanded: 100^5 combinations must not fill the memory
+        sizes = " x ".join(str(len(axes[n])) for n in names)
+        raise ProjectError(f"study.axes: {count} runs ({sizes}, mode = '{project.model.study.mode}') is more than "
+                           f"{MAX_RUNS}; split the study or use mode = 'zip'", "study.axes")
+    if project.model.study.mode == "zip":
         combos = list(zip(*(axes[n] for n in names)))
     else:
         combos = list(itertools.product(*(axes[n] for n in names)))

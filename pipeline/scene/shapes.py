@@ -227,6 +227,34 @@ def normalise(shape: TruthShape, diameter_m: float) -> TruthShape:
                       shape.notes + [f"scaled by {scale:.6g} to a volume-equivalent diameter of {diameter_m:g} m"])
 
 
+def mesh_problem(vertices: np.ndarray, faces: np.ndarray) -> str:
+    """Why a mesh cannot be a body's surface (``""`` when it can): non-finite vertices or no volume.
+
+    Checked on the faces' vertices after :func:`repair` (so mixed face winding, which repair fixes,
+    is not a problem); a flat, a one-face or a line mesh has no volume.
+    """
+    vertices = np.asarray(vertices, dtype=np.float64)
+    faces = np.asarray(faces)
+    if faces.ndim != 2 or len(faces) == 0:
+        return "mesh has no faces"
+    index, inverse = np.unique(faces, return_inverse=True)
+    used, faces = vertices[index], inverse.reshape(faces.shape)  # only the vertices faces use
+    bad = int(np.count_nonzero(~np.isfinite(used).all(axis=1)))
+    if bad:
+        return f"mesh has {bad} vertices with NaN or infinite coordinates"
+    if len(faces) < 4:
+        return f"mesh has no volume ({len(faces)} face{'s' if len(faces) != 1 else ''}; a closed surface needs 4 or more)"
+    v, f = repair(used, faces, [])
+    extent = np.ptp(v, axis=0)
+    import trimesh
+
+    with np.errstate(all="ignore"):  # a flat mesh divides by its zero volume inside trimesh
+        volume = abs(trimesh.Trimesh(v, f, process=False).volume)
+    if not np.all(extent > 0) or not volume > 1e-9 * float(np.prod(extent)):
+        return f"mesh has no volume (enclosed volume {volume:.3g} for a box of {' x '.join(f'{x:.3g}' for x in extent)})"
+    return ""
+
+
 def load_shape(path: str | Path, unit_m: float, diameter_m: float | None) -> TruthShape:
     """Import an OBJ/PLY/STL/glTF mesh (trimesh), repair it and express it in metres.
 
@@ -245,6 +273,9 @@ def load_shape(path: str | Path, unit_m: float, diameter_m: float | None) -> Tru
     if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
         raise ValueError(f"{Path(path).name}: no triangle mesh found")
     notes = [f"imported {Path(path).name}: {len(loaded.vertices)} vertices, {len(loaded.faces)} faces"]
+    problem = mesh_problem(np.asarray(loaded.vertices, dtype=np.float64), np.asarray(loaded.faces))
+    if problem:
+        raise ValueError(f"{Path(path).name}: {problem}")
     v, f = repair(np.asarray(loaded.vertices, dtype=np.float64) * unit_m, np.asarray(loaded.faces), notes)
     shape = TruthShape(v, f, notes)
     if diameter_m is None:

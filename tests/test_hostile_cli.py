@@ -1,0 +1,134 @@
+"""Hostile inputs through the real command line (issue #14, items 4-5): never a traceback, exit 2 or 3 with one
+line, nothing created before the arguments are checked; refs keyed by the project file's path."""
+
+from __future__ import annotations
+
+import errno
+import io
+import json
+import shutil
+from contextlib import redirect_stderr, redirect_stdout
+from pathlib import Path
+
+import pytest
+
+from pipeline import batch, cli
+from pipeline.batch import ref_name, run_batch
+from pipeline.cache import Cache
+from pipeline.project import load_project
+
+from conftest import EXAMPLES, replace_line
+from graph_stages import make_graph
+
+
+def _cli(argv) -> tuple[int, str]:
+    err = io.StringIO()
+    with redirect_stderr(err), redirect_stdout(io.StringIO()):
+        try:
+            code = cli.main(argv)
+        except SystemExit as exc:
+            code = exc.code
+    return code, err.getvalue()
+
+
+def _one_line(err: str) -> str:
+    assert "Traceback" not in err
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert len(lines) == 1, err
+    return lines[0]
+
+
+DEEP = {
+    "arrays": "x = " + "[" * 600 + "]" * 600,
+    "arrays-500": "x = " + "[" * 500 + "]" * 500,
+    "inline tables": "x = " + "{a = " * 600 + "1" + "}" * 600,
+    "dotted tables": "[" + ".".join(["a"] * 5000) + "]\nb = 1",
+}
+
+
+@pytest.mark.parametrize("case", sorted(DEEP))
+def test_deep_nesting_is_refused_in_one_line(tmp_path, case):
+    path = tmp_path / "deep.sispo"
+    path.write_text(EXAMPLES.joinpath("quick.sispo").read_text() + "\n" + DEEP[case] + "\n")
+    code, err = _cli(["validate", str(path)])
+    assert code == 2 and "nesting too deep" in _one_line(err)
+
+
+def test_cache_or_out_that_is_a_file_is_refused_before_anything_is_created(quick_copy, tmp_path):
+    a_file = tmp_path / "a-file"
+    a_file.write_text("not a folder")
+    out, cache = tmp_path / "out-new", tmp_path / "cache-new"
+    for argv, what in ((["--cache", str(a_file), "--out", str(out)], "cache folder"),
+                       (["--cache", str(a_file / "sub"), "--out", str(out)], "cache folder"),
+                       (["--cache", str(cache), "--out", str(a_file)], "output folder"),
+                       (["--cache", str(cache), "--out", str(a_file / "sub")], "output folder")):
+        code, err = _cli(["--batch", str(quick_copy), "-q", "--stages", "scene", *argv])
+        line = _one_line(err)
+        assert code == 2 and what in line and "is a file" in line, line
+        assert not out.exists() and not cache.exists()
+
+
+def _disk_full_on(names):
+    real = batch.atomic_write_text
+
+    def write(path, text, backup=False):
+        if Path(path).name in names:
+            raise OSError(errno.ENOSPC, "No space left on device", str(path))
+        return real(path, text, backup=backup)
+
+    return write
+
+
+def test_disk_full_while_writing_the_report_is_exit_3_with_a_manifest(quick_copy, tmp_path, monkeypatch):
+    monkeypatch.setattr(batch, "atomic_write_text", _disk_full_on({"report.html"}))
+    out = tmp_path / "o"
+    code, err = _cli(["--batch", str(quick_copy), "-q", "--stages", "scene", "--cache", str(tmp_path / "c"),
+                      "--out", str(out)])
+    assert code == 3 and "Traceback" not in err and "No space left on device" in err
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["status"] == "failed" and "No space left" in manifest["error"]
+
+
+def test_disk_full_everywhere_is_exit_3_in_one_line(quick_copy, tmp_path, monkeypatch):
+    monkeypatch.setattr(batch, "atomic_write_text", _disk_full_on({"report.html", "manifest.json", "summary.json"}))
+    code, err = _cli(["--batch", str(quick_copy), "-q", "--stages", "scene", "--cache", str(tmp_path / "c"),
+                      "--out", str(tmp_path / "o")])
+    assert code == 3 and "Traceback" not in err and "No space left on device" in err
+
+
+def test_disk_full_in_the_cache_ref_is_exit_3(quick_copy, tmp_path, monkeypatch):
+    import pipeline.cache as cache_mod
+
+    monkeypatch.setattr(cache_mod, "atomic_write_text", _disk_full_on({f"{ref_name(load_project(quick_copy))}.json"}))
+    code, err = _cli(["--batch", str(quick_copy), "-q", "--stages", "scene", "--cache", str(tmp_path / "c"),
+                      "--out", str(tmp_path / "o")])
+    assert code == 3 and "No space left on device" in _one_line(err)
+
+
+def test_a_300_character_project_name_runs(quick_copy, tmp_path):
+    replace_line(quick_copy, 'name = "Quick end-to-end check"', f'name = "{"N" * 300}"')
+    long_file = quick_copy.with_name("q" * 200 + ".sispo")
+    quick_copy.rename(long_file)
+    outcome = run_batch(long_file, cache_dir=tmp_path / "c", out_dir=tmp_path / "o", graph=make_graph())
+    assert outcome.status == "ok"
+    refs = list((tmp_path / "c" / "refs").glob("*.json"))
+    assert len(refs) == 1 and len(refs[0].name) <= 160
+
+
+def test_refs_are_per_project_file_and_partial_runs_add_to_them(tmp_path):
+    a, b = tmp_path / "a" / "quick.sispo", tmp_path / "b" / "quick.sispo"
+    for path in (a, b):
+        path.parent.mkdir()
+        shutil.copy(EXAMPLES / "quick.sispo", path)
+    replace_line(b, 'distance = "20 km"', 'distance = "30 km"')
+    cache_dir = tmp_path / "c"
+    run_batch(a, cache_dir=cache_dir, out_dir=tmp_path / "oa", graph=make_graph())
+    run_batch(b, cache_dir=cache_dir, out_dir=tmp_path / "ob", graph=make_graph())
+    cache = Cache(cache_dir)
+    assert len(list(cache.refs.glob("*.json"))) == 2  # same file name, different folders: two refs
+    assert cache.gc()["removed"] == 0  # a's entries survive b's run
+    full = len(cache.keys())
+    # a partial run of a (codec only) adds its keys instead of replacing the full run's ref
+    replace_line(a, 'codec = "png"', 'codec = "jpeg"')
+    run_batch(a, cache_dir=cache_dir, out_dir=tmp_path / "oa", graph=make_graph(), stages=["codec"])
+    assert cache.gc()["removed"] == 0 and len(cache.keys()) == full + 1
