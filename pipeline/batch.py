@@ -282,14 +282,15 @@ def run_batch(path: str | os.PathLike, *, stages: list[str] | None = None, force
         written[result.run.run_id] = _write_run(result, folder, graph, cache, progress=progress, token=token,
                                                 argv=argv, executor=executor)
 
-    results = drive(runs, graph, cache, executor=executor, token=token, progress=progress, stages=stages,
-                    force=force, jobs=jobs, on_done=_done)
-    outcome.runs = [written[r.run.run_id] for r in results]
-    keys = [r.key for o in outcome.runs for r in o.records if r.entry is not None]
-    # one ref per project file (by its resolved path, so two quick.sispo in different folders keep their
-    # own); a partial run (--stages) adds its keys to the file's ref instead of replacing the full run's
-    cache.put_ref(ref_name(project), keys, {"project": str(project.path.resolve()) if project.path else None},
-                  merge=bool(stages))
+    with cache.in_use():  # until the ref names this run's entries, gc must not see them as unused
+        results = drive(runs, graph, cache, executor=executor, token=token, progress=progress, stages=stages,
+                        force=force, jobs=jobs, on_done=_done)
+        outcome.runs = [written[r.run.run_id] for r in results]
+        keys = [r.key for o in outcome.runs for r in o.records if r.entry is not None]
+        # one ref per project file (by its resolved path, so two quick.sispo in different folders keep their
+        # own); a partial run (--stages) adds its keys to the file's ref instead of replacing the full run's
+        cache.put_ref(ref_name(project), keys, {"project": str(project.path.resolve()) if project.path else None},
+                      merge=bool(stages))
     if len(runs) > 1:
         atomic_write_text(root / "summary.json", json.dumps({
             "study": project.model.project.name, "mode": project.model.study.mode,

@@ -5,7 +5,8 @@ Layout under the cache root::
     objects/<k[:2]>/<k>/      one immutable entry: result files (read-only, 0444) + entry.json
     tmp/                      entries being written (renamed into objects/)
     quarantine/               damaged entries moved aside (with a ``.reason`` file), removed by gc
-    refs/<name>.json          keys a project's latest run uses (for gc)
+    refs/<name>.json          keys a project file's latest run uses (for gc), by its resolved path's hash
+    gc.lock                   held shared by every run, exclusively by gc (gc never runs beside a run)
 
 A key is the SHA-256 of canonical JSON of everything that affects an output
 (see :func:`stage_key`), never of paths or object reprs, so the same project
@@ -24,12 +25,14 @@ and treated as absent, so the caller recomputes it. An entry verified once is re
 
 from __future__ import annotations
 
+import fcntl
 import fnmatch
 import hashlib
 import json
 import logging
 import os
 import shutil
+import socket
 import threading
 import time
 import uuid
@@ -44,6 +47,9 @@ from .fsutil import atomic_write_text, fsync_dir, fsync_file, sha256_file
 ENTRY_FILE = "entry.json"
 ENTRY_FORMAT = 2  # 2: entry.json holds meta_sha256 and {size, sha256} per file; 1 (no field): sha256 only
 READ_ONLY = 0o444
+LOCK_FILE = "gc.lock"  # runs hold it shared, gc exclusively (see Cache.in_use)
+TMP_MIN_AGE_S = 6 * 3600.0  # a temp folder of another host's writer is kept at least this long
+_HOST = "".join(c if c.isalnum() or c in "-." else "_" for c in socket.gethostname()) or "host"
 log = logging.getLogger("sispo.cache")
 
 
@@ -342,10 +348,28 @@ class Cache:
             self._verified.pop(key, None)
 
     def new_folder(self, hint: str = "entry") -> Path:
-        """A fresh temporary folder on the cache's filesystem (for results not yet committed)."""
-        folder = self.tmp / f"{hint[:16]}-{uuid.uuid4().hex[:8]}"
+        """A fresh temporary folder on the cache's filesystem (for results not yet committed).
+
+        Its name carries the writing process and host (``<hint>~<pid>~<host>~<id>``) so that gc can tell
+        a live writer's folder from a killed one's.
+        """
+        safe = "".join(c for c in hint[:16] if c != "~")
+        folder = self.tmp / f"{safe}~{os.getpid()}~{_HOST[:40]}~{uuid.uuid4().hex[:8]}"
         folder.mkdir(parents=True)
         return folder
+
+    @contextmanager
+    def in_use(self) -> Iterator[None]:
+        """Hold the cache's shared run lock: :meth:`gc` removes nothing while any run holds it.
+
+        Runs (batch, GUI) hold it for their whole duration; any number may hold it at once.
+        """
+        fd = os.open(self.root / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o666)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_SH)
+            yield
+        finally:
+            os.close(fd)  # closing releases the lock
 
     def commit_folder(self, key: str, folder: Path, describe: dict | None = None, result: Any = None,
                       items: dict[str, str] | None = None, refs: dict[str, str] | None = None) -> Entry:
@@ -420,14 +444,30 @@ class Cache:
         """Every committed key."""
         return [p.name for p in self.objects.glob("*/*") if (p / ENTRY_FILE).is_file()]
 
-    def gc(self, dry_run: bool = False) -> dict:
-        """Delete entries no ref names, and stray temp folders.
+    def gc(self, dry_run: bool = False, tmp_min_age_s: float = TMP_MIN_AGE_S) -> dict:
+        """Delete entries no ref names, stray temp folders and ``quarantine/``; never while a run uses the cache.
+
+        gc takes the run lock exclusively (without waiting): while a batch or GUI run holds it
+        (:meth:`in_use`) nothing is removed and ``busy`` is True. A temp folder is removed only when the
+        process that made it on this host is gone, or (made elsewhere, or by an older version) when it is
+        older than ``tmp_min_age_s``, so a writer on another host sharing the cache keeps its folder.
 
         Returns
         -------
         dict
-            ``{"removed": n, "kept": n, "bytes_freed": n}``.
+            ``{"removed": n, "kept": n, "bytes_freed": n}``, plus ``"busy": True`` when a run held the lock.
         """
+        fd = os.open(self.root / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o666)
+        try:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                return {"removed": 0, "kept": len(self.keys()), "bytes_freed": 0, "busy": True}
+            return self._gc(dry_run, tmp_min_age_s)
+        finally:
+            os.close(fd)
+
+    def _gc(self, dry_run: bool, tmp_min_age_s: float) -> dict:
         live = self.referenced()
         removed = kept = freed = 0
         for path in list(self.objects.glob("*/*")):
@@ -439,14 +479,37 @@ class Cache:
             freed += size
             if not dry_run:
                 shutil.rmtree(path, ignore_errors=True)
+        now = time.time()
         for path in list(self.tmp.iterdir()):
-            if not dry_run:
+            if path.is_dir() and _abandoned(path, now, tmp_min_age_s) and not dry_run:
                 shutil.rmtree(path, ignore_errors=True)
         if self.quarantine.is_dir():
             for path in list(self.quarantine.iterdir()):
                 if not dry_run:
                     shutil.rmtree(path, ignore_errors=True) if path.is_dir() else path.unlink(missing_ok=True)
         return {"removed": removed, "kept": kept, "bytes_freed": freed}
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True  # someone else's live process
+    return True
+
+
+def _abandoned(path: Path, now: float, min_age_s: float) -> bool:
+    """True when no live writer can still be using the temp folder ``path``."""
+    parts = path.name.split("~")
+    if len(parts) == 4 and parts[2] == _HOST[:40] and parts[1].isdigit():
+        return not _pid_alive(int(parts[1]))  # made on this host: abandoned exactly when its process is gone
+    try:
+        age = now - path.stat().st_mtime
+    except FileNotFoundError:
+        return False
+    return age > min_age_s
 
 
 class EntryWriter:

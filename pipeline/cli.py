@@ -241,6 +241,10 @@ def cmd_cache(args) -> int:
             return EXIT_STAGE_FAILED
         return EXIT_OK
     stats = cache.gc(dry_run=args.dry_run)
+    if stats.get("busy"):
+        print(f"sispo: cache {cache.root} is in use by a running batch or GUI run; nothing removed (run gc when it "
+              "ends)", file=sys.stderr)
+        return EXIT_STAGE_FAILED
     verb = "would remove" if args.dry_run else "removed"
     print(f"{verb} {stats['removed']} entries ({stats['bytes_freed'] / 1e6:.1f} MB), kept {stats['kept']}")
     return EXIT_OK

@@ -125,11 +125,12 @@ def drive(runs: list[StudyRun], graph: Graph, cache: Cache, *, executor, token: 
             on_done(result)
         return result
 
-    if width <= 1:
-        results = [_one(run) for run in runs]
-    else:
-        with ThreadPoolExecutor(max_workers=width, thread_name_prefix="sispo-run") as pool:
-            results = list(pool.map(_one, runs))
+    with cache.in_use():  # cache gc removes nothing while this is held
+        if width <= 1:
+            results = [_one(run) for run in runs]
+        else:
+            with ThreadPoolExecutor(max_workers=width, thread_name_prefix="sispo-run") as pool:
+                results = list(pool.map(_one, runs))
     return [r for r in results if r is not None]
 
 

@@ -71,10 +71,12 @@ def test_unknown_stage_exits_2(tmp_path, capsys):
 
 
 def test_failing_stage_exits_3_and_still_writes_manifest(quick_copy, tmp_path, capsys):
-    replace_line(quick_copy, 'distance = "20 km"', 'distance = "300 m"')  # inside a 780 m body
+    # a closest approach inside the body is now refused by validation (exit 2); a mesh file that is not there
+    # is found only by the scene stage, which fails
+    replace_line(quick_copy, 'shape = "procedural"', 'shape = "file"\nshape_file = "missing.obj"')
     code = cli.main(["--batch", str(quick_copy), "--out", str(tmp_path / "o"), "--cache", str(tmp_path / "c"), "-q"])
     assert code == 3
-    assert "inside the body" in capsys.readouterr().err
+    assert "missing.obj not found" in capsys.readouterr().err
     manifest = json.loads((tmp_path / "o" / "manifest.json").read_text())
     assert manifest["status"] == "failed" and manifest["stages"][0]["status"] == "failed"
 

@@ -123,7 +123,8 @@ def test_killed_run_resumes_with_finished_items(quick_copy, cache_dir, tmp_path,
     finished_before = len([line for line in log.read_text().splitlines() if line.startswith("pixels f")])
     rec = _run(quick_copy, cache_dir, out)
     assert rec["times"].cache_hit
-    assert finished_before <= rec["pixels"].items_cached < 40
+    # an item logs before its commit (which fsyncs): the kill may fall between the two for the one item in flight
+    assert finished_before - 1 <= rec["pixels"].items_cached < 40
     recomputed = [c for c in calls() if c.startswith("pixels f")]
     assert len(recomputed) == 40 - rec["pixels"].items_cached
     cache = Cache(cache_dir)

@@ -132,3 +132,60 @@ def test_refs_are_per_project_file_and_partial_runs_add_to_them(tmp_path):
     replace_line(a, 'codec = "png"', 'codec = "jpeg"')
     run_batch(a, cache_dir=cache_dir, out_dir=tmp_path / "oa", graph=make_graph(), stages=["codec"])
     assert cache.gc()["removed"] == 0 and len(cache.keys()) == full + 1
+
+
+def test_gc_during_a_running_batch_removes_nothing_it_uses(quick_copy, tmp_path):
+    """A batch in another process commits items; gc meanwhile must neither delete them nor its temp folders."""
+    import os
+    import subprocess
+    import sys
+    import time
+
+    from conftest import ROOT
+
+    cache_dir, out = tmp_path / "c", tmp_path / "o"
+    log = tmp_path / "child.log"
+    env = dict(os.environ, SISPO_TEST_ITEM_SLEEP="0.1", SISPO_TEST_LOG=str(log),
+               PYTHONPATH=os.pathsep.join([str(ROOT), str(ROOT / "tests")]))
+    proc = subprocess.Popen([sys.executable, str(ROOT / "tests" / "graph_stages.py"), str(quick_copy), str(cache_dir),
+                             str(out)], env=env)
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:
+            if log.exists() and sum(line.startswith("pixels f") for line in log.read_text().splitlines()) >= 5:
+                break
+            assert proc.poll() is None, "the batch ended before gc could run beside it"
+            time.sleep(0.05)
+        code, err = _cli(["cache", "gc", "--cache", str(cache_dir)])
+        assert code == 3 and "in use" in _one_line(err)
+        assert proc.poll() is None  # gc ran while the batch was still going
+    finally:
+        assert proc.wait(120) == 0
+    assert (out / "finished").exists()
+    assert len(list((out / "stages" / "pixels" / "items").iterdir())) == 40  # no frame lost to gc
+    assert _cli(["cache", "gc", "--cache", str(cache_dir)])[0] == 0  # after the run: gc runs, keeps what is used
+    _, rec = _run_graph(quick_copy, cache_dir, tmp_path / "o2")
+    assert all(r.cache_hit for r in rec.values())
+
+
+def _run_graph(project, cache_dir, out):
+    outcome = run_batch(project, cache_dir=cache_dir, out_dir=out, graph=make_graph())
+    return outcome, {r.name: r for r in outcome.runs[0].records}
+
+
+def test_gc_keeps_a_live_writers_temp_folder_and_removes_a_dead_ones(tmp_path):
+    import os
+    import time
+
+    cache = Cache(tmp_path / "c")
+    live = cache.new_folder("render")  # this process: alive
+    dead = cache.tmp / f"render~999999999~{live.name.split('~')[2]}~deadbeef"
+    dead.mkdir()
+    foreign_new = cache.tmp / "render~123~other-host~cafe0001"
+    foreign_old = cache.tmp / "render~123~other-host~cafe0002"
+    foreign_new.mkdir()
+    foreign_old.mkdir()
+    os.utime(foreign_old, (time.time() - 7 * 3600,) * 2)
+    cache.gc()
+    assert live.exists() and foreign_new.exists()
+    assert not dead.exists() and not foreign_old.exists()

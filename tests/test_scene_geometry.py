@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from pipeline.project import load_project
-from pipeline.scene.compute import SceneError, build_scene
+from pipeline.scene.compute import build_scene
 from pipeline.scene.geometry import (OBLIQUITY_J2000_RAD, b_plane_direction, body_from_icrf, camera_from_icrf,
                                      radec_to_unit, to_icrf, unit_to_radec)
 from pipeline.scene.sampling import frame_times
@@ -115,7 +115,9 @@ def test_sampling_modes():
 
 
 def test_closest_approach_inside_body_is_a_clear_error():
-    with pytest.raises(SceneError, match="inside the body"):
+    from pipeline.project import ProjectError
+
+    with pytest.raises(ProjectError, match="inside the body"):  # refused by validation, before the scene stage
         build_scene(_didymos(**{"encounter.distance": "300 m"}))
 
 

@@ -18,6 +18,9 @@ from __future__ import annotations
 import logging
 import os
 import re
+import shutil
+import subprocess
+import tempfile
 import threading
 import uuid
 from typing import Iterator
@@ -54,6 +57,45 @@ def parse_scheduler(address: str) -> int | None:
     raise ExecutorError(f"--scheduler = {address!r}: expected tcp://HOST:PORT or local-cluster:N")
 
 
+LOOPBACK = "127.0.0.1"
+
+
+def local_security(folder: str):
+    """A :class:`distributed.Security` with temporary TLS certificates for a local cluster, or None.
+
+    ``Security.temporary()`` needs the ``cryptography`` package; without it a self-signed certificate
+    (EC P-256, valid 2 days, key readable by this user only) is made with the ``openssl`` command into
+    ``folder``. Encryption is required on every connection. None when neither is available: the
+    cluster then still listens on loopback only (one warning says so).
+    """
+    import distributed
+
+    try:
+        return distributed.Security.temporary()
+    except ImportError:
+        pass
+    openssl = shutil.which("openssl")
+    if openssl is None:
+        log.warning("local Dask cluster without TLS (neither the cryptography package nor openssl is available); "
+                    "it listens on %s only", LOOPBACK)
+        return None
+    cert, key = os.path.join(folder, "cluster.pem"), os.path.join(folder, "cluster.key")
+    old = os.umask(0o077)  # the key is this user's alone
+    try:
+        done = subprocess.run([openssl, "req", "-x509", "-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:prime256v1",
+                               "-nodes", "-keyout", key, "-out", cert, "-days", "2", "-subj", "/CN=sispo-local-cluster"],
+                              capture_output=True, text=True, timeout=60)
+    finally:
+        os.umask(old)
+    if done.returncode != 0:
+        log.warning("local Dask cluster without TLS (openssl could not make a certificate: %s); it listens on %s only",
+                    (done.stderr.strip().splitlines() or ["?"])[-1], LOOPBACK)
+        return None
+    return distributed.Security(tls_ca_file=cert, tls_client_cert=cert, tls_client_key=key,
+                                tls_scheduler_cert=cert, tls_scheduler_key=key, tls_worker_cert=cert,
+                                tls_worker_key=key, require_encryption=True)
+
+
 def _cpus() -> int:
     return os.cpu_count() or 1
 
@@ -85,6 +127,7 @@ class DaskExecutor(Executor):
         self._events_lock = threading.Lock()
         self._checked: set[str] = set()
         self._ran: set[str] = set()
+        self._tls_dir = ""
 
     # -- setup ---------------------------------------------------------------------------------------------
     def open(self) -> "DaskExecutor":
@@ -98,10 +141,16 @@ class DaskExecutor(Executor):
         # Dask logs at INFO by default; keep the batch output to ours unless -v asked for more
         logging.getLogger("distributed").setLevel(max(logging.WARNING, logging.getLogger().getEffectiveLevel()))
         if self.local_workers:
-            self._cluster = distributed.LocalCluster(n_workers=self.local_workers, threads_per_worker=1,
-                                                     processes=True, dashboard_address=":0",
-                                                     silence_logs=logging.ERROR)
-            self.client = distributed.Client(self._cluster)
+            # loopback only: the scheduler, the workers, their nannies and dashboards listen on 127.0.0.1
+            # (never 0.0.0.0, where anyone on the network could submit code), with temporary TLS between them
+            self._tls_dir = tempfile.mkdtemp(prefix="sispo-dask-tls-")
+            security = local_security(self._tls_dir)
+            self._cluster = distributed.LocalCluster(
+                n_workers=self.local_workers, threads_per_worker=1, processes=True, host=LOOPBACK,
+                protocol="tls://" if security is not None else "tcp://", security=security,
+                dashboard_address=f"{LOOPBACK}:0", worker_dashboard_address=f"{LOOPBACK}:0",
+                silence_logs=logging.ERROR)
+            self.client = distributed.Client(self._cluster, security=security)
         else:
             try:
                 self.client = distributed.Client(self.scheduler, timeout=f"{self.connect_timeout_s}s")
@@ -131,6 +180,9 @@ class DaskExecutor(Executor):
             client.close()
         if cluster is not None:
             cluster.close()
+        if self._tls_dir:
+            shutil.rmtree(self._tls_dir, ignore_errors=True)
+            self._tls_dir = ""
 
     def prepare(self, cache) -> None:
         """Check that every worker sees ``cache`` (it must be on a shared filesystem).
