@@ -320,27 +320,36 @@ class Reconstruction(Section):
     mappers: list[backend_name(MAPPERS)] = Field(
         ["incremental", "prior", "known_poses"], min_length=1,
         description="Candidates computed (pipeline/reconstruct/mappers/); the chosen one is picked by observable "
-                    "quality only.")
+                    "quality only. With a [navigation] section and no list written: ['navigation', 'known_poses'].")
     prior_sigma: Length = Field("10 m", description="Position prior sigma of the 'prior' mapper (and spatial matching).")
     pose_position_error: quantity("length", ge=0.0) = Field(
         "0 m", description="'known_poses': sigma of the camera-position error added to the simulated poses.")
     pose_angle_error: quantity("angle", ge=0.0) = Field(
         "0 deg", description="'known_poses': sigma of the attitude error (per axis) added to the simulated poses.")
     dense: backend_name(DENSE_METHODS, ("none",)) = Field(
-        "sgbm", description="Dense method (pipeline/reconstruct/dense_methods/): 'sgbm': OpenCV semi-global "
-                            "matching on rectified pairs (CPU); 'colmap': COLMAP PatchMatch is not wired in, SGBM "
-                            "runs with a note; 'none'.")
+        "sgbm", description="Dense method (pipeline/reconstruct/dense_methods/): 'patchmatch': multi-view "
+                            "PatchMatch stereo (CPU, numba); 'sgbm': OpenCV semi-global matching on rectified "
+                            "pairs (CPU, fast); 'colmap': COLMAP PatchMatch, needs a CUDA build (refused "
+                            "without); 'none'.")
     dense_baseline: quantity("angle", gt=0.0) = Field("10 deg", description="Target view-angle change of a stereo pair.")
     dense_max_pairs: integer(ge=1, le=100_000) = Field(200, description="Stereo pairs at most (evenly spread).")
     dense_levels: list[integer(ge=0, le=4)] = Field(
         [0], min_length=1, description="Pyramid levels SGBM runs at (0: full resolution, 1: half, 2: quarter); "
                                        "the points of every level are fused.")
+    mvs_sources: integer(ge=1, le=16) = Field(4, description="PatchMatch: source views per reference view.")
+    mvs_iterations: integer(ge=1, le=10) = Field(3, description="PatchMatch: propagation + refinement iterations.")
+    mvs_level: integer(ge=0, le=4) = Field(
+        0, description="PatchMatch: pyramid level it runs at (0: full resolution, 1: half, 2: quarter).")
     mesh: backend_name(MESHERS, ("none",)) = Field(
         "poisson", description="Mesher (pipeline/reconstruct/meshers/): 'poisson' (screened Poisson), or 'none'.")
     poisson_depth: Optional[integer(ge=5, le=14)] = Field(
         None, description="Octree depth of the Poisson reconstruction; default: cells of about two point spacings.")
     mesh_max_faces: integer(ge=1000, le=50_000_000) = Field(200_000, description="Mesh decimated (QEM) above this.")
     seed: integer(ge=0) = 0
+
+
+NAVIGATION_MAPPERS = ("navigation", "known_poses")
+"""``reconstruction.mappers`` when a project has a ``[navigation]`` section and writes no mapper list."""
 
 
 class Navigation(Section):
@@ -437,7 +446,20 @@ class ProjectModel(Section):
         # a [navigation] table written without 'enabled' means "use it"; the section's default is off
         if isinstance(data, dict) and isinstance(data.get("navigation"), dict) and "enabled" not in data["navigation"]:
             data = {**data, "navigation": {**data["navigation"], "enabled": True}}
+        # with navigation knowledge and no mapper list written, the navigation mapper is the default
+        # (beside the known-poses bound); the images-only SfM mappers stay available by name
+        nav = data.get("navigation") if isinstance(data, dict) else None
+        recon = data.get("reconstruction", {}) if isinstance(data, dict) else None
+        if isinstance(nav, dict) and nav.get("enabled") is True and isinstance(recon, dict) and "mappers" not in recon:
+            data = {**data, "reconstruction": {**recon, "mappers": list(NAVIGATION_MAPPERS)}}
         return data
+
+    @model_validator(mode="after")
+    def _navigation_mappers_need_knowledge(self) -> "ProjectModel":
+        names = ", ".join(n for n in self.reconstruction.mappers if MAPPERS.get(n).needs_navigation)
+        if not self.navigation.enabled and names:
+            raise ValueError(f"reconstruction.mappers: {names} needs navigation knowledge (a [navigation] section)")
+        return self
 
 
 SECTIONS = tuple(name for name in ProjectModel.model_fields if name != "schema_version")
