@@ -1,16 +1,41 @@
-"""Quick-look speed (frames per second) at 512^2 and 1024^2 for 50k, 200k and 1M triangles on this
-machine's GL (llvmpipe here), with supersampling 1 and 2, against Cycles (16 spp) on the same frame for
-the 200k mesh, plus the agreement with Cycles per phase angle. Prints a table and writes JSON.
+"""Quick-look speed and error at 1024^2 on the Didymos example's truth mesh (1.31M faces), full mesh and
+level of detail, each lever off and on, against converged Cycles references. Prints a table, writes JSON.
 
-Usage: ``python benchmarks/bench_quicklook.py [--out build/bench/quicklook.json]``
+Scene: ``resources/examples/didymos_flyby.sispo`` (scene stage run into ``--cache``), its closest-approach
+pose seen through the instrument's optics scaled to a 1024 x 1024 preview (the body spans ~430 px), the
+Sun placed at phase 0, 60 and 100 deg in the plane of the actual Sun direction.
+
+Speed (wall and CPU seconds per frame; CPU includes llvmpipe's threads; the machine's load average is
+stated beside them, as the 2 cores are shared): "same Sun" re-renders one pose (the shadow map can be
+reused), "fly-by" steps through the 20 frames around closest approach (the body turns, so the Sun moves
+in the body frame and the shadow map is re-rendered every frame). Configurations: ``levers off`` is the
+renderer as it was (full mesh, two-sided, shadow map of the full mesh at 2048^2 every frame);
+``full mesh`` adds back-face culling and the shadow cache; ``LOD`` chooses the level of detail from the
+apparent size (:mod:`pipeline.render.lod`) and renders the shadow from a coarser level.
+
+Error, the honest way: each reference is a Cycles frame of the same mesh and material with the project's
+bounces (2) and no albedo texture (the quick-look has none: stated, not hidden), at ``--spp`` samples and
+a seed of its own. Per-pixel relative error |QL - Cycles| / Cycles over lit pixels (both fully covered,
+Cycles above 5 % of its peak), mean and 95th percentile; partial silhouette pixels (either alpha in
+(0.001, 0.999)) are reported apart; silhouette IoU (alpha > 0.5); shadow disagreement (fully covered
+pixels lit in one and below 5 % of the peak in the other). The reference's own noise is measured from a
+second seed at 100 deg (half the mean |difference| over the same pixels, per pixel relative) and
+reported beside: the measured errors include it.
+
+References are rendered once into ``--refs`` (expensive: run under ``flock /work/wt/heavy.lock``).
+
+Usage: ``python benchmarks/bench_quicklook.py [--refs DIR] [--spp 256] [--out build/bench/quicklook.json]``
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
+import os
+import resource
+import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -18,78 +43,156 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "tests"))
 
-from pipeline.render.quicklook import QuickLookFrame, QuickLookRenderer  # noqa: E402
-from pipeline.scene.shapes import procedural_shape  # noqa: E402
-from render_helpers import camera_looking_along_y, run_job, sun_at_phase  # noqa: E402
-from test_quicklook import agreement  # noqa: E402
+SIZE = 1024
+PHASES = (0, 60, 100)
+NOISE_PHASE = 100
+EXAMPLE = ROOT / "resources" / "examples" / "didymos_flyby.sispo"
 
-LEVELS = {"50k": 6, "200k": 7, "1M": 8}  # icosphere faces: 81 920, 327 680, 1 310 720
+
+def scene(cache: Path) -> dict:
+    """Truth mesh and frame arrays of the Didymos example (scene stage, cached in ``cache``)."""
+    from pipeline.batch import run_batch
+    from pipeline.project import load_project
+    from pipeline.stages.scene import frame_arrays, truth_mesh
+
+    outcome = run_batch(EXAMPLE, cache_dir=cache, out_dir=cache / "out", stages=["scene"])
+    if outcome.status != "ok":
+        raise SystemExit(f"scene stage failed: {outcome.runs[0].error}")
+    entry = {r.name: r for r in outcome.runs[0].records}["scene"].entry
+    vertices, faces = truth_mesh(entry)
+    return {"vertices": vertices, "faces": faces, "arrays": frame_arrays(entry), "model": load_project(EXAMPLE).model}
+
+
+def preview_optics(model) -> tuple[float, float, float]:
+    """Focal length [px] and principal point of the instrument scaled to a SIZE-wide square preview."""
+    inst = model.instrument
+    return inst.focal_length / inst.pixel_pitch * SIZE / inst.width, SIZE / 2, SIZE / 2
+
+
+def sun_at_phase(cam_pos: np.ndarray, sun: np.ndarray, phase_deg: float) -> np.ndarray:
+    """Unit Sun direction (body frame) at ``phase_deg`` from the camera direction, towards the actual Sun."""
+    c = cam_pos / np.linalg.norm(cam_pos)
+    e = sun - (sun @ c) * c
+    e /= np.linalg.norm(e)
+    a = math.radians(phase_deg)
+    return math.cos(a) * c + math.sin(a) * e
+
+
+def reference_poses(sc: dict) -> dict:
+    """Closest-approach pose and the Sun per phase."""
+    a = sc["arrays"]
+    k = int(np.argmax(a["apparent_diameter_px"]))
+    pos, R_cb = np.asarray(a["cam_pos_body_m"][k]), np.asarray(a["R_cam_from_body"][k])
+    return {"k": k, "cam_pos": pos, "R_body_from_cam": R_cb.T,
+            "suns": {p: sun_at_phase(pos, np.asarray(a["sun_dir_body"][k]), p) for p in PHASES}}
+
+
+def render_references(sc: dict, refs: Path, spp: int) -> dict:
+    """Cycles references (RGBA float32, SIZE^2) per phase plus a second seed at NOISE_PHASE; cached in ``refs``."""
+    from pipeline.boxes import projection_window
+    from pipeline.render.images import read_exr_layer
+    from pipeline.render.job import SUN_RADIUS_M, model_albedo, projected_box
+
+    model, poses = sc["model"], reference_poses(sc)
+    focal, cx, cy = preview_optics(model)
+    body = model.body
+    wanted = [(p, 1000 + p) for p in PHASES] + [(NOISE_PHASE, 5000 + NOISE_PHASE)]
+    out, todo = {}, []
+    for phase, seed in wanted:
+        path = refs / f"ref_p{phase:03d}_s{seed}_{spp}spp.npy"
+        if path.exists():
+            out[(phase, seed)] = np.load(path)
+        else:
+            todo.append((phase, seed, path))
+    if not todo:
+        return out
+    refs.mkdir(parents=True, exist_ok=True)
+    verts, faces = sc["vertices"], sc["faces"]
+    np.save(refs / "v.npy", verts)
+    np.save(refs / "f.npy", faces)
+    from scipy.spatial import ConvexHull
+
+    hull = verts[ConvexHull(verts).vertices]
+    extent = projected_box(hull, poses["cam_pos"], poses["R_body_from_cam"].T, focal, cx, cy)
+    crop = projection_window(extent, 8, SIZE, SIZE)
+    d_sun = float(np.linalg.norm(sc["arrays"]["body_r_m"][poses["k"]]))
+    specs = [{"id": f"p{phase}s{seed}", "seed": seed, "crop": crop, "samples": spp, "out": str(path.with_suffix(".exr")),
+              "sun_angle_rad": 2.0 * math.asin(SUN_RADIUS_M / d_sun), "cam_pos_m": poses["cam_pos"].tolist(),
+              "R_body_from_cam": poses["R_body_from_cam"].tolist(), "sun_dir": poses["suns"][phase].tolist()}
+             for phase, seed, path in todo]
+    inst = model.instrument
+    job = {"scene_unit_m": 0.5 * body.diameter, "max_radius_m": float(np.linalg.norm(verts, axis=1).max()),
+           "mesh": {"vertices": str(refs / "v.npy"), "faces": str(refs / "f.npy")},
+           "material": {"model": body.reflectance, "albedo": model_albedo(body), "roughness": body.roughness,
+                        "variation": 0.0, "seed": body.seed},
+           "render": {"samples": spp, "max_bounces": model.render.max_bounces, "denoise": False, "device": "CPU",
+                      "adaptive_threshold": 0.0, "passes": [], "threads": os.cpu_count() or 1},
+           "camera": {"width": SIZE, "height": SIZE, "focal_mm": focal * inst.pixel_pitch * 1e3 * inst.width / SIZE,
+                      "pitch_mm": inst.pixel_pitch * 1e3 * inst.width / SIZE},
+           "zoom_size_px": 48, "frames": specs}
+    (refs / "job.json").write_text(json.dumps(job))
+    before, t0 = resource.getrusage(resource.RUSAGE_CHILDREN), time.perf_counter()
+    res = subprocess.run([sys.executable, "-m", "pipeline.render.worker", str(refs / "job.json")],
+                         env=dict(os.environ, PYTHONPATH=str(ROOT)), capture_output=True, text=True)
+    after, wall = resource.getrusage(resource.RUSAGE_CHILDREN), time.perf_counter() - t0
+    if sum(line.startswith("FRAME") for line in res.stdout.splitlines()) != len(specs):
+        raise SystemExit("reference render failed: " + (res.stdout + res.stderr)[-800:].replace("\n", " | "))
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    for phase, seed, path in todo:
+        px = read_exr_layer(path.with_suffix(".exr"))
+        full = np.zeros((SIZE, SIZE, 4), dtype=np.float32)
+        x0, y0 = (crop[0], crop[1]) if crop else (0, 0)
+        full[y0:y0 + px.shape[0], x0:x0 + px.shape[1]] = px
+        np.save(path, full)
+        path.with_suffix(".json").write_text(json.dumps({
+            "phase_deg": phase, "seed": seed, "spp": spp, "max_bounces": model.render.max_bounces,
+            "albedo_variation": 0.0, "size": SIZE, "wall_s_per_frame": wall / len(todo),
+            "cpu_s_per_frame": cpu / len(todo), "frames_in_job": len(todo)}))
+        out[(phase, seed)] = full
+    return out
+
+
+def agreement(rad: np.ndarray, alpha: np.ndarray, ref: np.ndarray) -> dict:
+    """Quick-look (radiance, alpha) against a Cycles RGBA reference: the metrics of the module notes."""
+    cyc, cyc_alpha = ref[..., 0], ref[..., 3]
+    a, b = alpha > 0.5, cyc_alpha > 0.5
+    full = (alpha > 0.999) & (cyc_alpha > 0.999)
+    bright = 0.05 * float(cyc[full].max())
+    lit = full & (cyc > bright)
+    rel = np.abs(rad[lit] - cyc[lit]) / cyc[lit]
+    partial = (((alpha > 0.001) & (alpha < 0.999)) | ((cyc_alpha > 0.001) & (cyc_alpha < 0.999))) & (cyc > bright * cyc_alpha)
+    rel_partial = np.abs(rad[partial] - cyc[partial]) / cyc[partial]
+    shadow = full & ((rad > bright) != (cyc > bright))
+    return {"iou": float((a & b).sum() / max((a | b).sum(), 1)), "lit_pixels": int(lit.sum()),
+            "mean": float(rel.mean()), "p95": float(np.percentile(rel, 95)),
+            "partial_pixels": int(partial.sum()), "partial_mean": float(rel_partial.mean()) if partial.any() else 0.0,
+            "shadow_disagree": float(shadow.sum() / max(full.sum(), 1)),
+            "flux": float(rad.sum() / cyc.sum() - 1.0)}
+
+
+def reference_noise(a: np.ndarray, b: np.ndarray) -> float:
+    """Mean per-pixel relative noise of one reference from two seeds (E|a - b| = sqrt(2) E|a - truth|)."""
+    full = (a[..., 3] > 0.999) & (b[..., 3] > 0.999)
+    mean = 0.5 * (a[..., 0] + b[..., 0])
+    lit = full & (mean > 0.05 * float(mean[full].max()))
+    return float((np.abs(a[..., 0] - b[..., 0])[lit] / mean[lit]).mean() / math.sqrt(2.0))
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", default=str(ROOT / "build" / "bench" / "quicklook.json"))
+    parser.add_argument("--refs", default="/tmp/quicklook/refs", help="where the Cycles references are kept")
+    parser.add_argument("--cache", default="/tmp/quicklook/cache", help="pipeline cache for the scene stage")
+    parser.add_argument("--spp", type=int, default=256, help="samples per pixel of the references")
+    parser.add_argument("--refs-only", action="store_true", help="render the references and stop")
     args = parser.parse_args()
-    rows = []
-    tmp = Path(tempfile.mkdtemp(prefix="sispo-ql-"))
-    for label, level in LEVELS.items():
-        shape = procedural_shape(1000.0, (0.9, 0.8), seed=3, subdivisions=level, craters=80)
-        renderer = QuickLookRenderer(shape.vertices, shape.faces)
-        for size in (512, 1024):
-            focal = 1e4  # the focal length of tests/render_helpers (10 um pixels, 100 mm)
-            pos, R = camera_looking_along_y(1000.0 * focal / (size / 2))  # the 1 km body spans half the width
-            frame = QuickLookFrame(np.array(pos), np.array(R), np.array(sun_at_phase(40)))
-            for ss in (1, 2):
-                renderer.render(frame, size, size, focal, size / 2, size / 2, supersample=ss)  # warm-up
-                n, start = 0, time.perf_counter()
-                while time.perf_counter() - start < 2.0:
-                    renderer.render(frame, size, size, focal, size / 2, size / 2, supersample=ss)
-                    n += 1
-                fps = n / (time.perf_counter() - start)
-                row = {"triangles": int(renderer.triangles), "mesh": label, "size": size, "supersample": ss, "fps": fps}
-                if label == "200k" and ss == 2:
-                    phases = (0, 45, 90)
-                    job = [{"cam_pos_m": frame.cam_pos_m.tolist(), "R_body_from_cam": R, "sun_dir": sun_at_phase(a)}
-                           for a in phases]
-                    t = time.perf_counter()
-                    cycles = run_job(tmp / f"c{size}", shape.vertices, shape.faces, job, size=size, samples=16)
-                    row["cycles_16spp_s"] = (time.perf_counter() - t) / len(phases)  # incl. worker start, BVH
-                    row["agreement_vs_cycles"] = {}
-                    for a, cyc in zip(phases, cycles):
-                        f_a = QuickLookFrame(frame.cam_pos_m, frame.R_body_from_cam, np.array(sun_at_phase(a)))
-                        rad, al = renderer.render(f_a, size, size, focal, size / 2, size / 2, supersample=ss)
-                        row["agreement_vs_cycles"][f"phase {a} deg"] = agreement(rad, al, cyc)
-                rows.append(row)
-        renderer.release()
-    # level of detail: the 1M mesh decimated for a preview, at 1024^2
-    shape = procedural_shape(1000.0, (0.9, 0.8), seed=3, subdivisions=8, craters=80)
-    for target in (100_000, 50_000):
-        renderer = QuickLookRenderer(shape.vertices, shape.faces, max_triangles=target)
-        pos, R = camera_looking_along_y(1000.0 * 1e4 / 512)
-        frame = QuickLookFrame(np.array(pos), np.array(R), np.array(sun_at_phase(40)))
-        renderer.render(frame, 1024, 1024, 1e4, 512, 512, supersample=1)
-        n, start = 0, time.perf_counter()
-        while time.perf_counter() - start < 2.0:
-            renderer.render(frame, 1024, 1024, 1e4, 512, 512, supersample=1)
-            n += 1
-        rows.append({"triangles": int(renderer.triangles), "mesh": f"1M->LOD", "size": 1024, "supersample": 1,
-                     "fps": n / (time.perf_counter() - start), "note": renderer.lod_note})
-        renderer.release()
-    print(f"{'mesh':<8} {'triangles':>10} {'size':>6} {'ss':>3} {'fps':>8} {'Cycles 16 spp [s]':>18}")
-    for r in rows:
-        cyc = f"{r['cycles_16spp_s']:.1f}" if "cycles_16spp_s" in r else ""
-        print(f"{r['mesh']:<8} {r['triangles']:>10} {r['size']:>6} {r['supersample']:>3} {r['fps']:8.1f} {cyc:>18}")
-    for r in rows:
-        for phase, m in r.get("agreement_vs_cycles", {}).items():
-            print(f"agreement {r['size']}^2, 200k, {phase}: IoU {m['iou']:.4f}, mean {100 * m['mean']:.2f} %, "
-                  f"p95 {100 * m['p95']:.2f} %, flux {100 * m['flux']:+.2f} %")
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({"rows": rows}, indent=1, default=float))
-    print(f"wrote {out}")
-    return 0
+    sc = scene(Path(args.cache))
+    refs = render_references(sc, Path(args.refs), args.spp)
+    if args.refs_only:
+        print(f"references in {args.refs}: {sorted(refs)}")
+        return 0
+    raise SystemExit("not yet")
 
 
 if __name__ == "__main__":

@@ -24,15 +24,23 @@ def frame_facts(arrays: dict, k: int) -> str:
             f"GSD {a['gsd_m'][k]:.2f} m/px")
 
 
+def preview_optics(instrument, max_side: int) -> tuple[int, int, float]:
+    """Preview width, height [px] and focal length [px]: the instrument's field of view, its long side at
+    most ``max_side`` (a preview shown in a widget needs no more than the screen shows)."""
+    scale = min(1.0, max_side / max(instrument.width, instrument.height))
+    w, h = max(1, round(instrument.width * scale)), max(1, round(instrument.height * scale))
+    return w, h, instrument.focal_length / instrument.pixel_pitch * w / instrument.width
+
+
 class QuickLookWidget(QWidget):
     """Preview image and frame facts (time, distance, phase angle, apparent size, GSD)."""
 
     rendered = Signal(int, object)  # frame index, (radiance, alpha)
     frame_shown = Signal(int)
 
-    def __init__(self, parent=None, max_triangles: int = 200_000):
+    def __init__(self, parent=None, max_side: int = 1024):
         super().__init__(parent)
-        self.max_triangles = max_triangles
+        self.max_side = int(max_side)  # preview pixels on the long side (the instrument's field of view kept)
         self.image = QLabel("no scene yet")
         self.image.setAlignment(Qt.AlignCenter)
         self.image.setMinimumSize(240, 192)
@@ -57,7 +65,8 @@ class QuickLookWidget(QWidget):
 
         self.close_service()
         self._scene = (arrays, model)
-        self._service = QuickLookService(vertices, faces, max_triangles=self.max_triangles)
+        # level of detail from the apparent size (pipeline/render/lod.py): facets of about FACET_PX pixels
+        self._service = QuickLookService(vertices, faces, lod=True)
 
     def show_frame(self, k: int) -> None:
         """Request the preview of frame ``k`` (latest request wins)."""
@@ -70,8 +79,8 @@ class QuickLookWidget(QWidget):
         inst, body = model.instrument, model.body
         frame = QuickLookFrame(arrays["cam_pos_body_m"][k], arrays["R_cam_from_body"][k].T, arrays["sun_dir_body"][k])
         self.requested_frame = k
-        future = self._service.submit(frame, inst.width, inst.height, inst.focal_length / inst.pixel_pitch,
-                                      inst.width / 2, inst.height / 2, body.reflectance, model_albedo(body),
+        w, h, focal = preview_optics(inst, self.max_side)
+        future = self._service.submit(frame, w, h, focal, w / 2, h / 2, body.reflectance, model_albedo(body),
                                       body.roughness, supersample=1)
         future.add_done_callback(lambda f, k=k: None if f.cancelled() or f.exception() else self._deliver(k, f.result()))
         self.facts.setText(frame_facts(arrays, k))

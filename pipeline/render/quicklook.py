@@ -31,13 +31,17 @@ import numpy as np
 _VERTEX = """
 #version 330
 uniform mat4 mvp;
-uniform mat4 light_mvp;
 in vec3 in_pos;
 out vec3 v_pos;
-out vec4 v_light;
+#ifdef SMOOTH
+in vec3 in_normal;
+out vec3 v_normal;
+#endif
 void main() {
     v_pos = in_pos;
-    v_light = light_mvp * vec4(in_pos, 1.0);
+#ifdef SMOOTH
+    v_normal = in_normal;
+#endif
     gl_Position = mvp * vec4(in_pos, 1.0);
 }
 """
@@ -49,24 +53,39 @@ uniform vec3 cam_pos;
 uniform float albedo;
 uniform float roughness;
 uniform int model;  // 0 Lambert, 1 Lommel-Seeliger, 2 Oren-Nayar
-uniform sampler2D shadow_map;
-uniform float shadow_bias;
+uniform sampler2DShadow shadow_map;  // depth comparison with bilinear weights: 2x2 percentage-closer filter
+uniform float shadow_bias;    // depth bias [depth units]
+uniform float shadow_offset;  // normal offset [scene units] at grazing Sun
+uniform mat4 light_mvp;
 in vec3 v_pos;
-in vec4 v_light;
+#ifdef SMOOTH
+in vec3 v_normal;
+#endif
 out vec4 f_colour;
 const float PI = 3.14159265358979;
 void main() {
+    vec3 view = normalize(cam_pos - v_pos);
+#ifdef SMOOTH
+    // a decimated level: the normal interpolated from the vertex normals, the pixel-average of the finer
+    // facets it replaces (a flat coarse facet would give all its pixels one facet's radiance)
+    vec3 n = normalize(v_normal);
+#else
     // flat facet normal from screen-space derivatives (indexed mesh, no per-face vertex copies);
     // a visible facet of a closed mesh faces the camera
-    vec3 view = normalize(cam_pos - v_pos);
     vec3 n = normalize(cross(dFdx(v_pos), dFdy(v_pos)));
     if (dot(n, view) < 0.0) n = -n;
+#endif
     float mu0 = dot(n, sun_dir);
     float mu = max(dot(n, view), 0.0);
     float radiance = 0.0;
     if (mu0 > 0.0) {
+        // light-space position here rather than in the vertex shader (vertex work is the serial part on
+        // llvmpipe), moved off the surface along the normal by more the more the Sun grazes it, so that
+        // neither the map's texels nor a coarser shadow mesh shadow a facet by itself (acne)
+        vec3 p = v_pos + n * (shadow_offset * sqrt(max(1.0 - mu0 * mu0, 0.0)));
+        vec4 v_light = light_mvp * vec4(p, 1.0);
         vec3 lp = v_light.xyz / v_light.w * 0.5 + 0.5;
-        float lit = (texture(shadow_map, lp.xy).r + shadow_bias >= lp.z) ? 1.0 : 0.0;
+        float lit = texture(shadow_map, vec3(lp.xy, lp.z - shadow_bias));
         if (model == 1) {
             radiance = albedo * mu0 / (4.0 * PI * max(mu0 + mu, 1e-3));
         } else if (model == 2) {
@@ -84,7 +103,7 @@ void main() {
         }
         radiance *= lit;
     }
-    f_colour = vec4(radiance, 0.0, 0.0, 1.0);
+    f_colour = vec4(radiance, 1.0, 0.0, 0.0);  // (radiance, alpha) into a two-channel target
 }
 """
 
@@ -148,71 +167,202 @@ def _ortho_light(sun_dir: np.ndarray, radius: float) -> np.ndarray:
     return proj @ view
 
 
-def decimate(vertices: np.ndarray, faces: np.ndarray, target_faces: int) -> tuple[np.ndarray, np.ndarray]:
+def decimate(vertices: np.ndarray, faces: np.ndarray, target_faces: int, return_map: bool = False,
+             quadric: bool = True) -> tuple[np.ndarray, np.ndarray] | tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Vertex-clustering decimation (Rossignac & Borrel 1993) to about ``target_faces`` triangles.
 
     Vertices are merged per cubic cell (cell size from the mean edge length and the reduction wanted);
-    collapsed and duplicate faces are dropped. Good enough for previews, where facets below a pixel are
-    invisible anyway.
+    collapsed and duplicate faces are dropped. With ``quadric`` each cell's vertex is placed where it
+    minimises the summed squared distance to the planes of the faces around the merged vertices
+    (Lindstrom 2000, "Out-of-core simplification of large polygonal models"), pulled gently towards their
+    mean where those planes leave it free, instead of at the mean, which would shrink convex relief and fill
+    craters by up to a cell. ``return_map`` adds the new index of every old vertex.
     """
     vertices, faces = np.asarray(vertices, dtype=np.float64), np.asarray(faces)
     if len(faces) <= target_faces:
-        return vertices, faces
+        return (vertices, faces, np.arange(len(vertices))) if return_map else (vertices, faces)
     edges = np.linalg.norm(vertices[faces[:, 0]] - vertices[faces[:, 1]], axis=1)
     cell = float(edges.mean()) * math.sqrt(len(faces) / max(target_faces, 1))
-    keys = np.floor(vertices / cell).astype(np.int64)
-    _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+    keys = np.floor((vertices - vertices.min(axis=0)) / cell).astype(np.int64)
+    if keys.max() < 2**21:  # one int64 per cell: a 1-D unique is much faster than a row-wise one
+        keys = (keys[:, 0] << 42) | (keys[:, 1] << 21) | keys[:, 2]
+        _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
+    else:
+        _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
     inverse = inverse.ravel()
-    merged = np.zeros((counts.size, 3))
-    np.add.at(merged, inverse, vertices)
-    merged /= counts[:, None]
+    m = counts.size
+    merged = np.stack([np.bincount(inverse, vertices[:, i], minlength=m) for i in range(3)], axis=1) / counts[:, None]
+    if quadric:
+        merged = _quadric_positions(vertices, faces, inverse, merged, cell)
     new = inverse[faces]
     keep = (new[:, 0] != new[:, 1]) & (new[:, 1] != new[:, 2]) & (new[:, 0] != new[:, 2])
     new = new[keep]
-    _, first = np.unique(np.sort(new, axis=1), axis=0, return_index=True)
-    return merged, new[np.sort(first)]
+    srt = np.sort(new, axis=1).astype(np.int64)
+    if m < 2**21:
+        _, first = np.unique((srt[:, 0] << 42) | (srt[:, 1] << 21) | srt[:, 2], return_index=True)
+    else:
+        _, first = np.unique(srt, axis=0, return_index=True)
+    return (merged, new[np.sort(first)], inverse) if return_map else (merged, new[np.sort(first)])
+
+
+def _quadric_positions(vertices: np.ndarray, faces: np.ndarray, inverse: np.ndarray, mean: np.ndarray,
+                       cell: float) -> np.ndarray:
+    """Per cell, argmin of sum_f area_f (n_f . x - d_f)^2 + w |x - mean|^2, kept inside the cell's reach."""
+    v0, v1, v2 = vertices[faces[:, 0]], vertices[faces[:, 1]], vertices[faces[:, 2]]
+    cross = np.cross(v1 - v0, v2 - v0)
+    area = 0.5 * np.linalg.norm(cross, axis=1)
+    n = cross / np.maximum(2.0 * area, 1e-300)[:, None]
+    d = np.einsum("ij,ij->i", n, v0)
+    m = mean.shape[0]
+    A = np.zeros((m, 3, 3))
+    b = np.zeros((m, 3))
+    for corner in range(3):  # each face's plane goes to the cells of its three corners
+        c = inverse[faces[:, corner]]
+        for i in range(3):
+            b[:, i] += np.bincount(c, area * n[:, i] * d, minlength=m)
+            for j in range(i, 3):
+                A[:, i, j] += np.bincount(c, area * n[:, i] * n[:, j], minlength=m)
+    A[:, 1, 0], A[:, 2, 0], A[:, 2, 1] = A[:, 0, 1], A[:, 0, 2], A[:, 1, 2]
+    w = 1e-3 * np.trace(A, axis1=1, axis2=2)[:, None] + 1e-300  # regularisation: pulls free directions to the mean
+    x = np.linalg.solve(A + w[:, :, None] * np.eye(3), (b + w * mean)[:, :, None])[:, :, 0]
+    far = np.linalg.norm(x - mean, axis=1) > cell  # an ill-posed cell (e.g. a thin sliver): keep the mean
+    x[far] = mean[far]
+    return x
+
+
+def vertex_normals(vertices: np.ndarray, faces: np.ndarray, normalise: bool = True) -> np.ndarray:
+    """Area-weighted vertex normals (orientation of the faces' winding; unit, or sums of twice the areas)."""
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces)
+    face_n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])  # length: twice the area
+    n = np.zeros_like(v)
+    for k in range(3):
+        np.add.at(n, f[:, k], face_n)
+    return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300) if normalise else n
 
 
 class QuickLookRenderer:
     """An offscreen renderer bound to the thread that creates it.
 
-    ``max_triangles`` sets a level of detail: a heavier mesh is decimated for the preview and
-    :attr:`lod_note` says so.
+    Parameters
+    ----------
+    vertices_m, faces : numpy.ndarray
+        The truth mesh, body-fixed, metres.
+    shadow_size : int
+        Largest side of the shadow map [texels]; with ``lod`` the map is sized to the frame (twice the
+        body's apparent diameter, a power of two, at least 256) up to this.
+    max_triangles : int, optional
+        A fixed level of detail: a heavier mesh is decimated once and :attr:`lod_note` says so.
+    lod : bool
+        Choose the level of detail per frame from the body's apparent size (:mod:`pipeline.render.lod`:
+        facets of about ``facet_px`` pixels on a side); the shadow pass uses a mesh ``shadow_coarsen``
+        levels coarser (each level halves the faces).
+    cull : bool
+        Skip back faces (half the triangle set-up) when the mesh is closed and consistently wound, which
+        is checked once per mesh (:meth:`pipeline.render.lod.LodChain.orientation`); an open or
+        inconsistently wound mesh is drawn two-sided whatever this says.
+
+    The shadow map is re-rendered only when the Sun direction in the body frame (which carries the body's
+    orientation), its mesh or its size changes; :attr:`shadow_renders` counts the times it was.
     """
 
     MODELS = {"lambert": 0, "lommel_seeliger": 1, "oren_nayar": 2}
 
     def __init__(self, vertices_m: np.ndarray, faces: np.ndarray, shadow_size: int = 2048,
-                 max_triangles: int | None = None):
+                 max_triangles: int | None = None, lod: bool = False, facet_px: float | None = None,
+                 shadow_coarsen: int = 2, cull: bool = True, shadow_texels: float = 1.5, shadow_mesh_gap: float = 0.5,
+                 smooth: bool = True):
         import moderngl
+
+        from .lod import FACET_PX, lod_chain
 
         self.lod_note = ""
         if max_triangles is not None and len(faces) > max_triangles:
             original = len(faces)
             vertices_m, faces = decimate(vertices_m, faces, max_triangles)
             self.lod_note = f"preview uses a decimated copy: {len(faces)} of {original} triangles"
+        self.chain = lod_chain(vertices_m, faces)
+        self.lod = bool(lod)
+        self.facet_px = FACET_PX if facet_px is None else float(facet_px)
+        self.shadow_coarsen = int(shadow_coarsen)
+        self.shadow_texels, self.shadow_mesh_gap = float(shadow_texels), float(shadow_mesh_gap)
+        self._winding = self.chain.orientation()  # +1 / -1: closed, outward normals by winding; 0: unknown
+        self.cull = bool(cull) and self._winding != 0
+        self.smooth = bool(smooth) and self._winding != 0  # vertex normals need to know outside from inside
         self.ctx = moderngl.create_standalone_context(backend="egl")
-        verts = np.asarray(vertices_m, dtype=np.float64)
-        self.unit = float(np.linalg.norm(verts, axis=1).max())  # scene unit: the body's largest radius
-        self.triangles = len(faces)
-        self.vbo = self.ctx.buffer((verts / self.unit).astype("f4").tobytes())  # scaled in float64 first
-        self.ibo = self.ctx.buffer(np.asarray(faces, dtype="u4").tobytes())
+        self.gl_renderer = str(self.ctx.info.get("GL_RENDERER", "unknown"))
+        self.unit = float(np.linalg.norm(np.asarray(vertices_m, dtype=np.float64), axis=1).max())  # body's largest radius
         self.prog = self.ctx.program(vertex_shader=_VERTEX, fragment_shader=_FRAGMENT)
+        smooth = "#version 330\n#define SMOOTH"
+        self.smooth_prog = self.ctx.program(vertex_shader=_VERTEX.replace("#version 330", smooth),
+                                            fragment_shader=_FRAGMENT.replace("#version 330", smooth))
         self.depth_prog = self.ctx.program(vertex_shader=_DEPTH_VERTEX, fragment_shader=_DEPTH_FRAGMENT)
-        self.vao = self.ctx.vertex_array(self.prog, [(self.vbo, "3f", "in_pos")], self.ibo)
-        self.depth_vao = self.ctx.vertex_array(self.depth_prog, [(self.vbo, "3f", "in_pos")], self.ibo)
-        self.shadow_tex = self.ctx.depth_texture((shadow_size, shadow_size))
-        self.shadow_tex.compare_func = ""
-        self.shadow_fbo = self.ctx.framebuffer(depth_attachment=self.shadow_tex)
-        self.shadow_size = shadow_size
+        if self.cull:
+            self.ctx.front_face = "ccw" if self._winding > 0 else "cw"
+        self._levels: dict[int, tuple] = {}
+        self._edges: dict[int, float] = {}
+        self._shadow_tex: dict[int, object] = {}
+        self._shadow_key = None
+        self.shadow_size = int(shadow_size)
+        self.shadow_renders = 0
+        self.level = 0  # level of detail of the last frame (0: the full mesh)
+        self.triangles = len(faces)  # triangles of the last frame's main pass
+        self.shadow_triangles = len(faces)  # ... and of its shadow pass
         self._fbo = None
+
+    def _buffers(self, level: int):
+        """Vertex array objects (main, depth) of a level of detail, uploaded when first used."""
+        if level not in self._levels:
+            v, f = self.chain.level(level)
+            vbo = self.ctx.buffer((v / self.unit).astype("f4").tobytes())  # scaled in float64 first
+            ibo = self.ctx.buffer(np.asarray(f, dtype="u4").tobytes())
+            if self.smooth:
+                nbo = self.ctx.buffer((self._winding * self.chain.normals(level)).astype("f4").tobytes())
+                main = self.ctx.vertex_array(self.smooth_prog, [(vbo, "3f", "in_pos"), (nbo, "3f", "in_normal")], ibo)
+            else:
+                main = self.ctx.vertex_array(self.prog, [(vbo, "3f", "in_pos")], ibo)
+            self._levels[level] = (main, self.ctx.vertex_array(self.depth_prog, [(vbo, "3f", "in_pos")], ibo), len(f))
+        return self._levels[level]
+
+    def _gap(self, level: int, shadow_level: int) -> float:
+        """Mean edge length [scene units] of the shadow mesh when it is coarser than the drawn one, else 0."""
+        if shadow_level <= level:
+            return 0.0
+        if shadow_level not in self._edges:
+            v, f = self.chain.level(shadow_level)
+            self._edges[shadow_level] = float(np.linalg.norm(v[f[:, 0]] - v[f[:, 1]], axis=1).mean()) / self.unit
+        return self._edges[shadow_level]
 
     def _target(self, width: int, height: int):
         if self._fbo is None or self._fbo[0] != (width, height):
-            colour = self.ctx.renderbuffer((width, height), components=4, dtype="f4")
+            colour = self.ctx.renderbuffer((width, height), components=2, dtype="f4")  # radiance, alpha
             depth = self.ctx.depth_renderbuffer((width, height))
             self._fbo = ((width, height), self.ctx.framebuffer(colour, depth))
         return self._fbo[1]
+
+    def _shadow(self, sun: np.ndarray, level: int, size: int):
+        """The shadow map (depth texture) for this Sun direction, mesh level and size; re-rendered on change."""
+        import moderngl
+
+        key = (tuple(float(x) for x in sun), level, size)
+        if size not in self._shadow_tex:
+            tex = self.ctx.depth_texture((size, size))
+            tex.compare_func = "<="  # lit where the point is no deeper than the map
+            tex.filter = (moderngl.LINEAR, moderngl.LINEAR)  # weights of the 4 comparisons: soft edges ~1 texel wide
+            tex.repeat_x = tex.repeat_y = False
+            self._shadow_tex[size] = (tex, self.ctx.framebuffer(depth_attachment=tex))
+        tex, fbo = self._shadow_tex[size]
+        light = _ortho_light(sun, 1.0)
+        if key != self._shadow_key:
+            _, depth_vao, n = self._buffers(level)
+            fbo.use()
+            fbo.clear(depth=1.0)
+            self.depth_prog["light_mvp"].write(light.T.astype("f4").tobytes())
+            depth_vao.render(moderngl.TRIANGLES)
+            self._shadow_key = key
+            self.shadow_renders += 1
+            self.shadow_triangles = n
+        return tex, light
 
     def render(self, frame: QuickLookFrame, width: int, height: int, focal_px: float, cx: float, cy: float,
                model: str = "lambert", albedo: float = 1.0, roughness: float = 0.5,
@@ -220,23 +370,31 @@ class QuickLookRenderer:
         """Radiance per unit solar irradiance [sr^-1] and alpha, float32 (height, width)."""
         import moderngl
 
+        from .lod import apparent_px
+
         s = max(1, int(supersample))
         pos = np.asarray(frame.cam_pos_m, dtype=np.float64) / self.unit
         dist = float(np.linalg.norm(pos))
         near, far = max(1e-6, 0.999 * (dist - 1.0)), 1.001 * (dist + 1.0)
         mvp = _projection(width * s, height * s, focal_px * s, cx * s, cy * s, near, far) @ _look(frame.R_body_from_cam, pos)
         sun = np.asarray(frame.sun_dir, dtype=np.float64) / np.linalg.norm(frame.sun_dir)
-        light = _ortho_light(sun, 1.0)
+        size, level, shadow_level = self.shadow_size, 0, 0
+        if self.lod:
+            d_px = apparent_px(1.0, dist, focal_px * s)
+            level = self.chain.level_for(d_px, self.facet_px)
+            shadow_level = self.chain.clamp(level + self.shadow_coarsen)
+            size = int(min(self.shadow_size, max(256, 2 ** math.ceil(math.log2(max(2.0 * min(d_px, 1e6), 1.0))))))
         self.ctx.enable(moderngl.DEPTH_TEST)
-        self.shadow_fbo.use()
-        self.shadow_fbo.clear(depth=1.0)
-        self.depth_prog["light_mvp"].write(light.T.astype("f4").tobytes())
-        self.depth_vao.render(moderngl.TRIANGLES)
+        if self.cull:
+            self.ctx.enable(moderngl.CULL_FACE)
+        shadow_tex, light = self._shadow(sun, shadow_level, size)
+        vao, _, self.triangles = self._buffers(level)
+        self.level = level
         fbo = self._target(width * s, height * s)
         fbo.use()
         fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
-        self.shadow_tex.use(location=0)
-        p = self.prog
+        shadow_tex.use(location=0)
+        p = vao.program
         p["mvp"].write(mvp.T.astype("f4").tobytes())
         p["light_mvp"].write(light.T.astype("f4").tobytes())
         p["sun_dir"].value = tuple(sun)
@@ -245,12 +403,19 @@ class QuickLookRenderer:
         p["roughness"].value = float(roughness)
         p["model"].value = self.MODELS[model]
         p["shadow_map"].value = 0
-        p["shadow_bias"].value = 2.0 / self.shadow_size
-        self.vao.render(moderngl.TRIANGLES)
-        raw = np.frombuffer(fbo.read(components=4, dtype="f4"), dtype=np.float32).reshape(height * s, width * s, 4)
+        # depth spans 4 radii (scene unit: the largest radius); one texel is 2 / size; the normal offset covers
+        # the map's texels and the distance between the shadow mesh and the drawn one
+        texel = 2.0 / size
+        p["shadow_bias"].value = 0.5 * texel / 4.0
+        p["shadow_offset"].value = self.shadow_texels * texel + self.shadow_mesh_gap * self._gap(level, shadow_level)
+        vao.render(moderngl.TRIANGLES)
+        if self.cull:
+            self.ctx.disable(moderngl.CULL_FACE)
+        raw = np.frombuffer(fbo.read(components=2, dtype="f4"), dtype=np.float32).reshape(height * s, width * s, 2)
         raw = raw[::-1]  # OpenGL rows start at the bottom
-        small = raw.reshape(height, s, width, s, 4).mean(axis=(1, 3))
-        return small[..., 0].astype(np.float32), small[..., 3].astype(np.float32)
+        if s > 1:
+            raw = raw.reshape(height, s, width, s, 2).mean(axis=(1, 3))
+        return np.ascontiguousarray(raw[..., 0], dtype=np.float32), np.ascontiguousarray(raw[..., 1], dtype=np.float32)
 
     def release(self) -> None:
         """Free the GL context."""

@@ -26,7 +26,9 @@ def render_frames(setup: RenderSetup, frames: list[dict], out: dict[str, Path], 
     from .images import write_exr
     from .quicklook import QuickLookFrame, QuickLookRenderer
 
-    renderer = QuickLookRenderer(setup.vertices, setup.faces)
+    renderer = QuickLookRenderer(setup.vertices, setup.faces)  # full mesh: a product, not a preview
+    device = f"OpenGL: {renderer.gl_renderer}"
+    setup.device_used = device
     try:
         for spec in frames:
             token.check()
@@ -42,7 +44,7 @@ def render_frames(setup: RenderSetup, frames: list[dict], out: dict[str, Path], 
             except Exception as exc:  # one frame failing must not lose the others
                 on_fail(spec["id"], f"{type(exc).__name__}: {exc}")
                 continue
-            on_frame(spec["id"], {"seconds": time.perf_counter() - start, "crop": None, "samples": 0,
-                                  "zoom": None, "body_centre_px": None, "engine": "quicklook"})
+            on_frame(spec["id"], {"seconds": time.perf_counter() - start, "crop": None, "samples": None,
+                                  "zoom": None, "body_centre_px": None, "engine": "quicklook", "device": device})
     finally:
         renderer.release()

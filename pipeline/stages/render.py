@@ -150,6 +150,8 @@ class RenderStage(Stage):
                            prep.device_used or "not reported"),
             "note": engine.note(ctx.model),
             "engine": ctx.model.render.engine,
+            # an engine that samples nothing or ran elsewhere says so (quick-look: no spp, its GL device)
+            **engine.summary(prep),
         }
 
     def report(self, ctx: StageContext, entry) -> list[tuple[str, str]]:
@@ -157,7 +159,8 @@ class RenderStage(Stage):
 
         r = entry.result
         rows = [["frames", f"{r['frames']} ({r['empty_frames']} out of view, {r['zoomed_frames']} sub-pixel zoomed)"],
-                ["samples per pixel", r["samples_why"]],
+                ["samples per pixel", r["samples_why"]] if r.get("samples") is not None else
+                ["sampling", r["samples_why"]],
                 ["time per frame", f"mean {r['seconds_per_frame_mean']:.2f} s, max {r['seconds_per_frame_max']:.2f} s"],
                 ["rendered area", f"{100 * r['rendered_area_fraction_mean']:.1f} % of the frame (crop to the body)"],
                 ["device", r.get("device", "")]]

@@ -33,6 +33,12 @@ class RenderEngine(Backend):
         """One line for the report on what this engine models (or leaves out) for ``model``."""
         return ""
 
+    def summary(self, setup) -> dict:
+        """Fields of the render stage's summary this engine states itself (``samples``, ``samples_why``,
+        ``device``), where the Cycles ones (:class:`~pipeline.render.job.RenderSetup`) would not be true of it;
+        empty for a path tracer that uses them."""
+        return {}
+
     def prepare(self, setup) -> None:
         """Per-run resources of the engine (e.g. workers kept alive across chunks), kept on ``setup``;
         called once per stage run and process, after the setup is built."""
