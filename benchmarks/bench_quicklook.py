@@ -179,12 +179,49 @@ def reference_noise(a: np.ndarray, b: np.ndarray) -> float:
     return float((np.abs(a[..., 0] - b[..., 0])[lit] / mean[lit]).mean() / math.sqrt(2.0))
 
 
+CONFIGS = [  # label, renderer options (all at supersample 1: the preview's setting)
+    ("levers off", {"lod": False, "cull": False, "smooth": False, "cache_shadow": False}),
+    ("full mesh", {"lod": False}),
+    ("LOD facet 1.5 px", {"lod": True, "facet_px": 1.5}),
+    ("LOD facet 2 px", {"lod": True, "facet_px": 2.0}),
+    ("LOD facet 3 px", {"lod": True, "facet_px": 3.0}),
+]
+
+
+def load_baseline(path: str):
+    """The QuickLookRenderer class of another copy of pipeline/render/quicklook.py (e.g. the code before)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("quicklook_baseline", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.QuickLookRenderer
+
+
+def speed(renderer, frames: list, optics: tuple, model, seconds: float) -> dict:
+    """Frames per second (wall) and CPU milliseconds per frame cycling through ``frames``, after a warm-up."""
+    from pipeline.render.job import model_albedo
+
+    focal, cx, cy = optics
+    args = (SIZE, SIZE, focal, cx, cy, model.body.reflectance, model_albedo(model.body), model.body.roughness)
+    renderer.render(frames[0], *args, supersample=1)
+    n, t0, c0 = 0, time.perf_counter(), time.process_time()
+    while n < 10 or time.perf_counter() - t0 < seconds:
+        renderer.render(frames[(n + 1) % len(frames)], *args, supersample=1)
+        n += 1
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    return {"fps": n / wall, "cpu_ms_per_frame": 1e3 * cpu / n, "frames": n,
+            "triangles": int(getattr(renderer, "triangles", 0)), "shadow_triangles": int(getattr(renderer, "shadow_triangles", 0))}
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", default=str(ROOT / "build" / "bench" / "quicklook.json"))
     parser.add_argument("--refs", default="/tmp/quicklook/refs", help="where the Cycles references are kept")
     parser.add_argument("--cache", default="/tmp/quicklook/cache", help="pipeline cache for the scene stage")
     parser.add_argument("--spp", type=int, default=256, help="samples per pixel of the references")
+    parser.add_argument("--seconds", type=float, default=3.0, help="timing window per configuration and mode")
+    parser.add_argument("--baseline", help="another quicklook.py to measure beside (e.g. the code before a change)")
     parser.add_argument("--refs-only", action="store_true", help="render the references and stop")
     args = parser.parse_args()
     sc = scene(Path(args.cache))
@@ -192,7 +229,75 @@ def main() -> int:
     if args.refs_only:
         print(f"references in {args.refs}: {sorted(refs)}")
         return 0
-    raise SystemExit("not yet")
+    from pipeline.render.job import model_albedo
+    from pipeline.render.lod import lod_chain
+    from pipeline.render.quicklook import QuickLookFrame, QuickLookRenderer
+
+    model, poses, a = sc["model"], reference_poses(sc), sc["arrays"]
+    optics = preview_optics(model)
+    verts, faces = sc["vertices"], sc["faces"]
+    t0, c0 = time.perf_counter(), time.process_time()
+    chain = lod_chain(verts, faces)
+    chain.clamp(8), chain.normals(8), chain.orientation()
+    lod_build = {"wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0,
+                 "levels": [len(chain.level(k)[1]) for k in range(chain.built_levels())]}
+    same = [QuickLookFrame(poses["cam_pos"], poses["R_body_from_cam"], poses["suns"][60])]
+    k0 = poses["k"]
+    flyby = [QuickLookFrame(np.asarray(a["cam_pos_body_m"][k]), np.asarray(a["R_cam_from_body"][k]).T,
+                            np.asarray(a["sun_dir_body"][k])) for k in range(max(0, k0 - 10), min(len(a["t_s"]), k0 + 10))]
+    configs = [(label, QuickLookRenderer, opts) for label, opts in CONFIGS]
+    if args.baseline:
+        configs.insert(0, (f"baseline ({args.baseline})", load_baseline(args.baseline), {}))
+    noise = reference_noise(refs[(NOISE_PHASE, 1000 + NOISE_PHASE)], refs[(NOISE_PHASE, 5000 + NOISE_PHASE)])
+    ref_facts = json.loads((Path(args.refs) / f"ref_p{PHASES[0]:03d}_s{1000 + PHASES[0]}_{args.spp}spp.json").read_text())
+    rows, load = [], [os.getloadavg()[0]]
+    body = model.body
+    for label, cls, opts in configs:
+        renderer = cls(verts, faces, **opts)
+        row = {"config": label, "options": opts, "same_sun": speed(renderer, same, optics, model, args.seconds),
+               "flyby": speed(renderer, flyby, optics, model, args.seconds), "error": {}}
+        load.append(os.getloadavg()[0])
+        for phase in PHASES:
+            frame = QuickLookFrame(poses["cam_pos"], poses["R_body_from_cam"], poses["suns"][phase])
+            rad, alpha = renderer.render(frame, SIZE, SIZE, *optics, body.reflectance, model_albedo(body), body.roughness,
+                                         supersample=1)
+            row["error"][str(phase)] = agreement(rad, alpha, refs[(phase, 1000 + phase)])
+        row["gl_renderer"] = getattr(renderer, "gl_renderer", renderer.ctx.info.get("GL_RENDERER", ""))
+        renderer.release()
+        rows.append(row)
+    print(f"Quick-look at {SIZE}^2, Didymos truth mesh {len(faces)} faces, closest approach (body "
+          f"{2 * optics[0] * math.tan(math.asin(float(np.linalg.norm(verts, axis=1).max()) / np.linalg.norm(poses['cam_pos']))):.0f} px "
+          f"across its bounding sphere), {rows[0]['gl_renderer']}, {os.cpu_count()} CPUs, load average "
+          f"{min(load):.1f}-{max(load):.1f} during the run")
+    print(f"references: Cycles {args.spp} spp, {model.render.max_bounces} bounces, no albedo texture, own seeds; "
+          f"their own per-pixel noise {100 * noise:.2f} % (two seeds at {NOISE_PHASE} deg); "
+          f"{ref_facts['cpu_s_per_frame']:.0f} CPU-s per reference frame")
+    print(f"LOD chain built once per mesh: {lod_build['wall_s']:.1f} s wall, {lod_build['cpu_s']:.1f} CPU-s, "
+          f"levels {lod_build['levels']}")
+    head = (f"{'configuration':<22} {'triangles':>9} {'shadow':>8} | {'same Sun':>8} {'CPU ms':>7} | {'fly-by':>7} "
+            f"{'CPU ms':>7} | {'IoU':>6} | " + " ".join(f"{'mean ' + str(p):>8}" for p in PHASES) + f" {'p95 100':>8} "
+            f"{'partial':>8} {'flux 100':>9}")
+    print(head)
+    print("-" * len(head))
+    for r in rows:
+        e = r["error"]
+        print(f"{r['config'][:22]:<22} {r['same_sun']['triangles']:>9} {r['same_sun']['shadow_triangles']:>8} | "
+              f"{r['same_sun']['fps']:8.1f} {r['same_sun']['cpu_ms_per_frame']:7.1f} | {r['flyby']['fps']:7.1f} "
+              f"{r['flyby']['cpu_ms_per_frame']:7.1f} | {min(m['iou'] for m in e.values()):6.4f} | "
+              + " ".join(f"{100 * e[str(p)]['mean']:7.2f}%" for p in PHASES)
+              + f" {100 * e[str(PHASES[-1])]['p95']:7.2f}% {100 * e[str(PHASES[-1])]['partial_mean']:7.1f}% "
+                f"{100 * e[str(PHASES[-1])]['flux']:+8.2f}%")
+    print("fps: wall clock on this shared machine; CPU ms: all threads of the process per frame. 'same Sun': the "
+          "CA pose at 60 deg phase repeated; 'fly-by': the 20 frames around CA (the shadow map follows the turning body). "
+          "Errors: per-pixel relative over lit fully covered pixels at supersample 1; 'partial': silhouette pixels, apart.")
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps({
+        "size": SIZE, "faces": int(len(faces)), "phases_deg": list(PHASES), "load_average": [min(load), max(load)],
+        "cpu_count": os.cpu_count(), "references": {**ref_facts, "noise_rel_mean": noise}, "lod_build": lod_build,
+        "rows": rows}, indent=1, default=float))
+    print(f"wrote {out}")
+    return 0
 
 
 if __name__ == "__main__":

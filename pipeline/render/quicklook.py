@@ -257,6 +257,12 @@ class QuickLookRenderer:
         Choose the level of detail per frame from the body's apparent size (:mod:`pipeline.render.lod`:
         facets of about ``facet_px`` pixels on a side); the shadow pass uses a mesh ``shadow_coarsen``
         levels coarser (each level halves the faces).
+    smooth : bool
+        Shade with vertex normals (:meth:`pipeline.render.lod.LodChain.normals`) rather than flat facets: a
+        pixel then sees about the mean normal of the facets inside it, as Cycles' pixel average does.
+        Needs a closed, consistently wound mesh (else flat facets).
+    cache_shadow : bool
+        Reuse the shadow map while the Sun direction, the shadow mesh and the map size stay the same.
     cull : bool
         Skip back faces (half the triangle set-up) when the mesh is closed and consistently wound, which
         is checked once per mesh (:meth:`pipeline.render.lod.LodChain.orientation`); an open or
@@ -271,7 +277,7 @@ class QuickLookRenderer:
     def __init__(self, vertices_m: np.ndarray, faces: np.ndarray, shadow_size: int = 2048,
                  max_triangles: int | None = None, lod: bool = False, facet_px: float | None = None,
                  shadow_coarsen: int = 2, cull: bool = True, shadow_texels: float = 1.5, shadow_mesh_gap: float = 0.5,
-                 smooth: bool = True):
+                 smooth: bool = True, cache_shadow: bool = True):
         import moderngl
 
         from .lod import FACET_PX, lod_chain
@@ -285,6 +291,7 @@ class QuickLookRenderer:
         self.lod = bool(lod)
         self.facet_px = FACET_PX if facet_px is None else float(facet_px)
         self.shadow_coarsen = int(shadow_coarsen)
+        self.cache_shadow = bool(cache_shadow)
         self.shadow_texels, self.shadow_mesh_gap = float(shadow_texels), float(shadow_mesh_gap)
         self._winding = self.chain.orientation()  # +1 / -1: closed, outward normals by winding; 0: unknown
         self.cull = bool(cull) and self._winding != 0
@@ -353,7 +360,7 @@ class QuickLookRenderer:
             self._shadow_tex[size] = (tex, self.ctx.framebuffer(depth_attachment=tex))
         tex, fbo = self._shadow_tex[size]
         light = _ortho_light(sun, 1.0)
-        if key != self._shadow_key:
+        if key != self._shadow_key or not self.cache_shadow:
             _, depth_vao, n = self._buffers(level)
             fbo.use()
             fbo.clear(depth=1.0)
