@@ -28,6 +28,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .lod import decimate, vertex_normals  # noqa: F401 (decimate and vertex_normals were defined here first)
+
 _VERTEX = """
 #version 330
 uniform mat4 mvp;
@@ -165,80 +167,6 @@ def _ortho_light(sun_dir: np.ndarray, radius: float) -> np.ndarray:
     proj = np.diag([1.0 / radius, 1.0 / radius, -1.0 / (2.0 * radius), 1.0])
     proj[2, 3] = -1.0
     return proj @ view
-
-
-def decimate(vertices: np.ndarray, faces: np.ndarray, target_faces: int, return_map: bool = False,
-             quadric: bool = True) -> tuple[np.ndarray, np.ndarray] | tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Vertex-clustering decimation (Rossignac & Borrel 1993) to about ``target_faces`` triangles.
-
-    Vertices are merged per cubic cell (cell size from the mean edge length and the reduction wanted);
-    collapsed and duplicate faces are dropped. With ``quadric`` each cell's vertex is placed where it
-    minimises the summed squared distance to the planes of the faces around the merged vertices
-    (Lindstrom 2000, "Out-of-core simplification of large polygonal models"), pulled gently towards their
-    mean where those planes leave it free, instead of at the mean, which would shrink convex relief and fill
-    craters by up to a cell. ``return_map`` adds the new index of every old vertex.
-    """
-    vertices, faces = np.asarray(vertices, dtype=np.float64), np.asarray(faces)
-    if len(faces) <= target_faces:
-        return (vertices, faces, np.arange(len(vertices))) if return_map else (vertices, faces)
-    edges = np.linalg.norm(vertices[faces[:, 0]] - vertices[faces[:, 1]], axis=1)
-    cell = float(edges.mean()) * math.sqrt(len(faces) / max(target_faces, 1))
-    keys = np.floor((vertices - vertices.min(axis=0)) / cell).astype(np.int64)
-    if keys.max() < 2**21:  # one int64 per cell: a 1-D unique is much faster than a row-wise one
-        keys = (keys[:, 0] << 42) | (keys[:, 1] << 21) | keys[:, 2]
-        _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
-    else:
-        _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
-    inverse = inverse.ravel()
-    m = counts.size
-    merged = np.stack([np.bincount(inverse, vertices[:, i], minlength=m) for i in range(3)], axis=1) / counts[:, None]
-    if quadric:
-        merged = _quadric_positions(vertices, faces, inverse, merged, cell)
-    new = inverse[faces]
-    keep = (new[:, 0] != new[:, 1]) & (new[:, 1] != new[:, 2]) & (new[:, 0] != new[:, 2])
-    new = new[keep]
-    srt = np.sort(new, axis=1).astype(np.int64)
-    if m < 2**21:
-        _, first = np.unique((srt[:, 0] << 42) | (srt[:, 1] << 21) | srt[:, 2], return_index=True)
-    else:
-        _, first = np.unique(srt, axis=0, return_index=True)
-    return (merged, new[np.sort(first)], inverse) if return_map else (merged, new[np.sort(first)])
-
-
-def _quadric_positions(vertices: np.ndarray, faces: np.ndarray, inverse: np.ndarray, mean: np.ndarray,
-                       cell: float) -> np.ndarray:
-    """Per cell, argmin of sum_f area_f (n_f . x - d_f)^2 + w |x - mean|^2, kept inside the cell's reach."""
-    v0, v1, v2 = vertices[faces[:, 0]], vertices[faces[:, 1]], vertices[faces[:, 2]]
-    cross = np.cross(v1 - v0, v2 - v0)
-    area = 0.5 * np.linalg.norm(cross, axis=1)
-    n = cross / np.maximum(2.0 * area, 1e-300)[:, None]
-    d = np.einsum("ij,ij->i", n, v0)
-    m = mean.shape[0]
-    A = np.zeros((m, 3, 3))
-    b = np.zeros((m, 3))
-    for corner in range(3):  # each face's plane goes to the cells of its three corners
-        c = inverse[faces[:, corner]]
-        for i in range(3):
-            b[:, i] += np.bincount(c, area * n[:, i] * d, minlength=m)
-            for j in range(i, 3):
-                A[:, i, j] += np.bincount(c, area * n[:, i] * n[:, j], minlength=m)
-    A[:, 1, 0], A[:, 2, 0], A[:, 2, 1] = A[:, 0, 1], A[:, 0, 2], A[:, 1, 2]
-    w = 1e-3 * np.trace(A, axis1=1, axis2=2)[:, None] + 1e-300  # regularisation: pulls free directions to the mean
-    x = np.linalg.solve(A + w[:, :, None] * np.eye(3), (b + w * mean)[:, :, None])[:, :, 0]
-    far = np.linalg.norm(x - mean, axis=1) > cell  # an ill-posed cell (e.g. a thin sliver): keep the mean
-    x[far] = mean[far]
-    return x
-
-
-def vertex_normals(vertices: np.ndarray, faces: np.ndarray, normalise: bool = True) -> np.ndarray:
-    """Area-weighted vertex normals (orientation of the faces' winding; unit, or sums of twice the areas)."""
-    v = np.asarray(vertices, dtype=np.float64)
-    f = np.asarray(faces)
-    face_n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])  # length: twice the area
-    n = np.zeros_like(v)
-    for k in range(3):
-        np.add.at(n, f[:, k], face_n)
-    return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300) if normalise else n
 
 
 class QuickLookRenderer:
