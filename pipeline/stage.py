@@ -16,7 +16,6 @@ of a study at once.
 from __future__ import annotations
 
 import logging
-import os
 import shutil
 import threading
 from dataclasses import dataclass, field
@@ -143,8 +142,10 @@ class StageContext:
 
     @property
     def threads(self) -> int:
-        """CPU threads one task unit may use: this host's CPUs shared by the units running at once."""
-        return max(1, (os.cpu_count() or 1) // max(1, self.concurrency))
+        """CPU threads one task unit may use: this process's usable CPUs shared by the units running at once."""
+        from .cpus import usable_cpus
+
+        return max(1, usable_cpus() // max(1, self.concurrency))
 
     @property
     def state(self) -> Any:
@@ -206,6 +207,11 @@ class Stage:
     def run_item(self, ctx: StageContext, item: str, folder: Path) -> Any:
         """Compute one item into ``folder``; return a JSON-native result."""
         raise NotImplementedError
+
+    def item_work(self, ctx: StageContext, items: list[str]) -> dict[str, float] | None:
+        """Expected work of each item still to compute (any unit, only ratios count), or None when the
+        items cost about the same; the progress ETA weighs the items by it."""
+        return None
 
     def chunk_size(self, ctx: StageContext) -> int:
         """How many items one :meth:`run_chunk` call takes (e.g. frames per render worker)."""
@@ -300,4 +306,4 @@ def commit_stage(stage: Stage, ctx: StageContext, item_entries: dict[str, Entry]
         check_outputs(stage, writer.folder, stage.outputs, "stage")
         writer.items = {item: e.key for item, e in item_entries.items()}
         writer.refs = dict(ctx.refs)  # sub-results the stage cached on its own stay referenced for gc
-    return ctx.cache.get(ctx.key)
+    return ctx.cache.committed(ctx.key)  # done only with a readable entry

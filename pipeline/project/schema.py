@@ -62,7 +62,8 @@ class Body(Section):
     shape: str = Field("procedural", description="'procedural', 'file', or a shipped model name.")
     shape_file: Optional[str] = Field(None, description="Mesh file (OBJ/PLY/STL/glTF) when shape = 'file'.")
     shape_unit: Literal["m", "km"] = Field("km", description="Length unit of the vertices in shape_file.")
-    diameter: Length = Field(..., description="Volume-equivalent diameter [m].")
+    diameter: quantity("length", gt=0.0, sane=(0.1, 1e7, "a small body from a 10 cm boulder to a 10 000 km world")) = Field(
+        ..., description="Volume-equivalent diameter [m].")
     axis_ratios: tuple[number(gt=0, le=1), number(gt=0, le=1)] = Field(
         (0.9, 0.75), description="b/a and c/a of the procedural shape."
     )
@@ -102,7 +103,9 @@ class Orbit(Section):
 
     frame: Literal["ecliptic_j2000", "icrf"] = "ecliptic_j2000"
     epoch: EpochField = Field(..., description="Epoch of the elements (with time scale).")
-    a: quantity("length", nonzero=True) = Field(..., description="Semi-major axis [m]; negative for e > 1.")
+    a: quantity("length", nonzero=True, sane=(1e7, 1e16, "a heliocentric orbit between 10 000 km and about "
+                                                        "67 000 au")) = Field(
+        ..., description="Semi-major axis [m]; negative for e > 1.")
     e: number(ge=0, le=1e3) = Field(..., description="Eccentricity.")
     i: Inclination = Field(..., description="Inclination [rad].")
     omega: Angle = Field(..., description="Argument of periapsis [rad].")
@@ -118,6 +121,10 @@ class Orbit(Section):
             raise ValueError(f"orbit.a = {self.a:g} m: expected a < 0 for a hyperbola (e > 1), a = -q/(e-1)")
         if self.e == 1:
             raise ValueError("orbit.e = 1: a parabola has no semi-major axis; use e = 1 +/- 1e-9")
+        perihelion = abs(self.a * (1.0 - self.e))
+        if perihelion < 1e7:
+            raise ValueError(f"orbit.a = {self.a:g} m with e = {self.e:g}: perihelion {perihelion:g} m is inside "
+                             "10 000 km of the central body's centre (not an orbit the ephemeris can follow)")
         return self
 
 
@@ -125,8 +132,11 @@ class Encounter(Section):
     """The spacecraft's fly-by relative to the body."""
 
     date: EpochField = Field(..., description="Closest-approach date (with time scale).")
-    distance: Length = Field(..., description="Closest-approach distance from the body centre [m].")
-    speed: Speed = Field(..., description="Relative speed [m/s].")
+    distance: quantity("length", gt=0.0, sane=(1e-3, 1e12, "a closest approach within 1e9 km (6.7 au) of the body")) = Field(
+        ..., description="Closest-approach distance from the body centre [m].")
+    speed: quantity("speed", gt=0.0, sane=(1e-3, 1e6, "a relative speed from 1 mm/s to 1000 km/s (fly-bys are "
+                                                        "below 100 km/s)")) = Field(
+        ..., description="Relative speed [m/s].")
     approach: Literal["body_velocity", "vector", "radec"] = "body_velocity"
     approach_vector: Optional[tuple[float, float, float]] = None
     approach_ra: Optional[Angle] = None
@@ -148,12 +158,14 @@ class Encounter(Section):
 class Sampling(Section):
     """Frame times around closest approach."""
 
-    duration: Duration = Field(..., description="Total time span, centred on closest approach [s].")
+    duration: quantity("time", gt=0.0, sane=(1e-6, 3.2e8, "a frame sequence from 1 us to about 10 years")) = Field(
+        ..., description="Total time span, centred on closest approach [s].")
     frames: integer(ge=1, le=100_000) = Field(..., description="Number of frames.")
     mode: Literal["linear", "sinh", "list"] = "linear"
     slowmotion_factor: number(gt=0, le=1e6) = Field(10.0, description="Time compression near CA for mode 'sinh'.")
     times: Optional[list[quantity("time")]] = Field(None, description="Explicit times from CA for mode 'list' [s].")
-    exposure: Duration = Field("1 ms", description="Exposure time per frame [s].")
+    exposure: quantity("time", gt=0.0, sane=(1e-9, 1e5, "an exposure from 1 ns to about a day")) = Field(
+        "1 ms", description="Exposure time per frame [s].")
 
     @model_validator(mode="after")
     def _times_for_list(self) -> "Sampling":
@@ -177,10 +189,14 @@ class Instrument(Section):
 
     width: integer(ge=1, le=16384) = Field(..., description="Image width [px].")
     height: integer(ge=1, le=16384) = Field(..., description="Image height [px].")
-    pixel_pitch: Length = Field(..., description="Pixel pitch [m].")
-    focal_length: Length = Field(..., description="Focal length [m].")
-    aperture: Length = Field(..., description="Aperture diameter [m].")
-    wavelength: Length = Field("550 nm", description="Central wavelength [m].")
+    pixel_pitch: quantity("length", gt=0.0, sane=(1e-7, 1e-2, "a detector pixel from 0.1 um to 1 cm")) = Field(
+        ..., description="Pixel pitch [m].")
+    focal_length: quantity("length", gt=0.0, sane=(1e-4, 100.0, "a camera focal length from 0.1 mm to 100 m")) = Field(
+        ..., description="Focal length [m].")
+    aperture: quantity("length", gt=0.0, sane=(1e-4, 100.0, "an aperture from 0.1 mm to 100 m")) = Field(
+        ..., description="Aperture diameter [m].")
+    wavelength: quantity("length", gt=0.0, sane=(1e-8, 1e-3, "a wavelength from 10 nm (UV) to 1 mm")) = Field(
+        "550 nm", description="Central wavelength [m].")
     quantum_efficiency: number(gt=0, le=1) = 0.25
     bit_depth: integer(ge=1, le=16) = 8
 
@@ -200,10 +216,14 @@ class Render(Section):
     crop_margin: integer(ge=0, le=4096) = Field(
         16, description="Render window: margin around the body's projected box [px] (pixels outside stay black).")
     seed: integer(ge=0) = 0
-    chunk_size: integer(ge=1, le=10_000) = Field(8, description="Frames per render worker.",
-                                                json_schema_extra={"affects_output": False})
-    frame_timeout: quantity("time", gt=0) = Field("600 s", description="A worker silent this long per frame is killed.",
-                                                   json_schema_extra={"affects_output": False})
+    chunk_size: Union[Literal["auto"], integer(ge=1, le=10_000)] = Field(
+        "auto", description="Frames per render worker; 'auto': the frames split evenly over the jobs, one worker "
+                            "(start-up, mesh, BVH) per job for the whole run.",
+        json_schema_extra={"affects_output": False})
+    frame_timeout: Union[Literal["auto"], quantity("time", gt=0)] = Field(
+        "auto", description="A worker silent this long per frame is killed; 'auto': 4x the frame's expected time "
+                            "(pixels x samples x measured rate), at least 120 s.",
+        json_schema_extra={"affects_output": False})
 
 
 class Stars(Section):
@@ -304,27 +324,36 @@ class Reconstruction(Section):
     mappers: list[backend_name(MAPPERS)] = Field(
         ["incremental", "prior", "known_poses"], min_length=1,
         description="Candidates computed (pipeline/reconstruct/mappers/); the chosen one is picked by observable "
-                    "quality only.")
+                    "quality only. With a [navigation] section and no list written: ['navigation', 'known_poses'].")
     prior_sigma: Length = Field("10 m", description="Position prior sigma of the 'prior' mapper (and spatial matching).")
     pose_position_error: quantity("length", ge=0.0) = Field(
         "0 m", description="'known_poses': sigma of the camera-position error added to the simulated poses.")
     pose_angle_error: quantity("angle", ge=0.0) = Field(
         "0 deg", description="'known_poses': sigma of the attitude error (per axis) added to the simulated poses.")
     dense: backend_name(DENSE_METHODS, ("none",)) = Field(
-        "sgbm", description="Dense method (pipeline/reconstruct/dense_methods/): 'sgbm': OpenCV semi-global "
-                            "matching on rectified pairs (CPU); 'colmap': COLMAP PatchMatch is not wired in, SGBM "
-                            "runs with a note; 'none'.")
+        "sgbm", description="Dense method (pipeline/reconstruct/dense_methods/): 'patchmatch': multi-view "
+                            "PatchMatch stereo (CPU, numba); 'sgbm': OpenCV semi-global matching on rectified "
+                            "pairs (CPU, fast); 'colmap': COLMAP PatchMatch, needs a CUDA build (refused "
+                            "without); 'none'.")
     dense_baseline: quantity("angle", gt=0.0) = Field("10 deg", description="Target view-angle change of a stereo pair.")
     dense_max_pairs: integer(ge=1, le=100_000) = Field(200, description="Stereo pairs at most (evenly spread).")
     dense_levels: list[integer(ge=0, le=4)] = Field(
         [0], min_length=1, description="Pyramid levels SGBM runs at (0: full resolution, 1: half, 2: quarter); "
                                        "the points of every level are fused.")
+    mvs_sources: integer(ge=1, le=16) = Field(4, description="PatchMatch: source views per reference view.")
+    mvs_iterations: integer(ge=1, le=10) = Field(3, description="PatchMatch: propagation + refinement iterations.")
+    mvs_level: integer(ge=0, le=4) = Field(
+        0, description="PatchMatch: pyramid level it runs at (0: full resolution, 1: half, 2: quarter).")
     mesh: backend_name(MESHERS, ("none",)) = Field(
         "poisson", description="Mesher (pipeline/reconstruct/meshers/): 'poisson' (screened Poisson), or 'none'.")
     poisson_depth: Optional[integer(ge=5, le=14)] = Field(
         None, description="Octree depth of the Poisson reconstruction; default: cells of about two point spacings.")
     mesh_max_faces: integer(ge=1000, le=50_000_000) = Field(200_000, description="Mesh decimated (QEM) above this.")
     seed: integer(ge=0) = 0
+
+
+NAVIGATION_MAPPERS = ("navigation", "known_poses")
+"""``reconstruction.mappers`` when a project has a ``[navigation]`` section and writes no mapper list."""
 
 
 class Navigation(Section):
@@ -371,7 +400,8 @@ class Output(Section):
     """Where results go; does not affect results themselves."""
 
     dir: str = cosmetic("results", "Results folder, relative to the project file.")
-    allow_outside: bool = cosmetic(False, "Allow 'dir' outside the project folder.")
+    allow_outside: bool = cosmetic(False, "Allow 'dir', and input files (body.shape_file, sensor.psf_kernel_file), "
+                                          "outside the project folder.")
     previews: bool = Field(True, description="Write 8-bit preview images beside the science frames.")
     infobox: bool = Field(False, description="Print date and distance on previews (never on science frames).")
     report: bool = cosmetic(True, "Write report.html.")
@@ -406,13 +436,34 @@ class ProjectModel(Section):
     study: Study = Study()
 
 
+    @model_validator(mode="after")
+    def _approach_outside_body(self) -> "ProjectModel":
+        radius = self.body.diameter / 2.0  # volume-equivalent: every shape reaches at least this far somewhere
+        if self.encounter.distance <= radius:
+            raise ValueError(f"encounter.distance = {self.encounter.distance:g} m: the closest approach is inside the "
+                             f"body (volume-equivalent radius {radius:g} m); expected a distance above the radius")
+        return self
+
     @model_validator(mode="before")
     @classmethod
     def _navigation_table_enables(cls, data: Any) -> Any:
         # a [navigation] table written without 'enabled' means "use it"; the section's default is off
         if isinstance(data, dict) and isinstance(data.get("navigation"), dict) and "enabled" not in data["navigation"]:
             data = {**data, "navigation": {**data["navigation"], "enabled": True}}
+        # with navigation knowledge and no mapper list written, the navigation mapper is the default
+        # (beside the known-poses bound); the images-only SfM mappers stay available by name
+        nav = data.get("navigation") if isinstance(data, dict) else None
+        recon = data.get("reconstruction", {}) if isinstance(data, dict) else None
+        if isinstance(nav, dict) and nav.get("enabled") is True and isinstance(recon, dict) and "mappers" not in recon:
+            data = {**data, "reconstruction": {**recon, "mappers": list(NAVIGATION_MAPPERS)}}
         return data
+
+    @model_validator(mode="after")
+    def _navigation_mappers_need_knowledge(self) -> "ProjectModel":
+        names = ", ".join(n for n in self.reconstruction.mappers if MAPPERS.get(n).needs_navigation)
+        if not self.navigation.enabled and names:
+            raise ValueError(f"reconstruction.mappers: {names} needs navigation knowledge (a [navigation] section)")
+        return self
 
 
 SECTIONS = tuple(name for name in ProjectModel.model_fields if name != "schema_version")

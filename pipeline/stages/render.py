@@ -12,6 +12,7 @@ pixels (``body_box``).
 
 from __future__ import annotations
 
+import math
 import shutil
 from pathlib import Path
 
@@ -52,14 +53,23 @@ class RenderStage(Stage):
             "surface": {"albedo": body.albedo, "convention": body.albedo_convention, "model": body.reflectance,
                         "roughness": body.roughness, "variation": body.albedo_variation, "seed": body.seed},
             "noise_basis": {"exposure": model.sampling.exposure, "qe": model.instrument.quantum_efficiency,
-                            "aperture": model.instrument.aperture},
+                            "aperture": model.instrument.aperture,
+                            # auto exposure: samples planned for the brightest pixel at 0.8 x full well
+                            **({"auto_exposure_full_well": model.sensor.full_well}
+                               if model.sensor.exposure_mode == "auto" else {})},
         }
 
     def items(self, ctx: StageContext) -> list[str]:
         return [f"f{k:04d}" for k in range(ctx.model.sampling.frames)]
 
     def chunk_size(self, ctx: StageContext) -> int:
-        return ctx.model.render.chunk_size
+        """``render.chunk_size``; ``"auto"``: the frames split evenly over the jobs running at once, so each
+        worker pays its fixed cost (Blender start-up, mesh, BVH: ~18 CPU-s on the Didymos mesh) once per
+        run instead of once per 8 frames."""
+        size = ctx.model.render.chunk_size
+        if size == "auto":
+            return max(1, math.ceil(ctx.model.sampling.frames / max(1, ctx.concurrency)))
+        return int(size)
 
     def prepare(self, ctx: StageContext):
         """Mesh arrays (copied for the workers), convex hull and per-frame specs (shared by the chunks)."""
@@ -82,6 +92,14 @@ class RenderStage(Stage):
             ENGINES.get(ctx.model.render.engine).release(state)
         finally:
             shutil.rmtree(state.folder, ignore_errors=True)
+
+    def item_work(self, ctx: StageContext, items: list[str]) -> dict[str, float]:
+        """Pixel-samples of each frame's render window (the far frames of a fly-by are a few pixels, the
+        closest ones most of the work: an unweighted ETA was 345 s for a run of 660 s)."""
+        from ..render.job import frame_work
+
+        prep = ctx.state
+        return {item: frame_work(prep.specs[item], prep.width, prep.height) for item in items}
 
     def run_chunk(self, ctx: StageContext, items: list[str], commit, fail) -> None:
         """Frames out of view are committed empty; the engine renders the others, committed as they finish.
@@ -131,10 +149,15 @@ class RenderStage(Stage):
         engine = ENGINES.get(ctx.model.render.engine)
         check = None
         if ctx.model.render.noise_check and engine.noise_check:
+            import numpy as np
+
+            from ..render.job import planned_exposure
             from ..render.noise_check import measure
 
             ctx.progress.message(self.name, "render noise check")
-            check = measure(prep, frame_arrays(ctx.upstream["scene"]), ctx.model.instrument, ctx.model.sampling.exposure,
+            arrays = frame_arrays(ctx.upstream["scene"])
+            d_sun = float(np.linalg.norm(arrays["body_r_m"][arrays["t_s"].size // 2]))
+            check = measure(prep, arrays, ctx.model.instrument, planned_exposure(ctx.model, d_sun),
                             ctx.model.render.noise_fraction, folder, ctx.token)
         return {
             "noise_check": check,
@@ -150,6 +173,8 @@ class RenderStage(Stage):
                            prep.device_used or "not reported"),
             "note": engine.note(ctx.model),
             "engine": ctx.model.render.engine,
+            # an engine that samples nothing or ran elsewhere says so (quick-look: no spp, its GL device)
+            **engine.summary(prep),
         }
 
     def report(self, ctx: StageContext, entry) -> list[tuple[str, str]]:
@@ -157,7 +182,8 @@ class RenderStage(Stage):
 
         r = entry.result
         rows = [["frames", f"{r['frames']} ({r['empty_frames']} out of view, {r['zoomed_frames']} sub-pixel zoomed)"],
-                ["samples per pixel", r["samples_why"]],
+                ["samples per pixel", r["samples_why"]] if r.get("samples") is not None else
+                ["sampling", r["samples_why"]],
                 ["time per frame", f"mean {r['seconds_per_frame_mean']:.2f} s, max {r['seconds_per_frame_max']:.2f} s"],
                 ["rendered area", f"{100 * r['rendered_area_fraction_mean']:.1f} % of the frame (crop to the body)"],
                 ["device", r.get("device", "")]]
