@@ -9,6 +9,8 @@ leaves every image unchanged).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -23,17 +25,16 @@ GSD_M = 20e3 * 13.8e-6 / 50e-3  # quick.sispo at closest approach: 5.5 m
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
-    """quick.sispo at 20 frames with a [navigation] section, reconstructed once per navigation seed."""
+    """quick.sispo (its [navigation] section: 10 arcsec, 1 km) at 20 frames, reconstructed once per seed."""
     import shutil
 
     folder = tmp_path_factory.mktemp("nav")
     path = folder / "nav.sispo"
     shutil.copy(EXAMPLES / "quick.sispo", path)
-    text = path.read_text()
-    text = text.replace('mappers = ["incremental", "prior", "known_poses"]\n', "")  # the section's default
-    path.write_text(text + '\n[navigation]\nattitude_sigma = "10 arcsec"\nposition_sigma = "1 km"\n')
     project = load_project(path)
     assert project.model.reconstruction.mappers == ["navigation", "known_poses"]  # the default with the table
+    nav = project.model.navigation
+    assert nav.enabled and nav.attitude_sigma == pytest.approx(math.radians(10 / 3600)) and nav.position_sigma == 1e3
     out = {}
     for seed in SEEDS:
         project.with_changes({"sampling.frames": 20, "compression.rd": [], "reconstruction.dense": "none",
@@ -99,7 +100,7 @@ def test_every_frame_lost_is_one_line(runs):
 def test_navigation_mapper_without_knowledge_and_bad_sigmas_are_refused(quick_copy):
     project = load_project(quick_copy)
     with pytest.raises(ProjectError, match=r"reconstruction.mappers: navigation needs navigation knowledge"):
-        project.with_changes({"reconstruction.mappers": ["navigation"]})
+        project.with_changes({"reconstruction.mappers": ["navigation"], "navigation.enabled": False})
     for field, value, why in [("attitude_sigma", "-10 arcsec", ">= 0"), ("attitude_sigma", "10", "with unit"),
                               ("position_sigma", 1000, "no unit"), ("position_sigma", "1 kg", "got unit")]:
         with pytest.raises(ProjectError, match=why):

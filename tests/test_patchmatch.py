@@ -148,3 +148,27 @@ def test_textured_sphere_fused_over_the_visible_surface(tmp_path):
     covered = np.mean(dist < 1.5 * footprint)
     assert covered >= 0.95, covered
     assert facts["visibility_median"] >= 2
+
+
+@pytest.mark.parametrize("budget, chosen", [("1 h", "patchmatch"), ("1 us", "sgbm")])
+def test_auto_chooses_by_measured_cost(tmp_path, budget, chosen):
+    from pipeline.project.schema import Reconstruction
+    from pipeline.reconstruct.dense_methods import DENSE_METHODS
+
+    class Token:
+        cancelled = False
+
+        def check(self):
+            pass
+
+    angles = np.radians(np.arange(-20, 21, 10))
+    centres = [6.0 * np.array([math.sin(a), 0.0, math.cos(a)]) for a in angles]
+    sphere = _fibonacci(4000)
+    model, intr, _ = _scene(tmp_path, centres, np.zeros(3), _sphere_hit, sphere[sphere[:, 2] > 0.3][::10])
+    cfg = Reconstruction(dense="auto", dense_budget=budget, mvs_iterations=1)
+    notes = []
+    points, view, facts, *_ = DENSE_METHODS.get("auto").points(model, tmp_path, intr, cfg, Token(), notes)
+    assert facts["auto"]["chosen"] == chosen and 0 < facts["auto"]["estimate_s"] < 60
+    assert f"ran {chosen}" in notes[0]
+    if chosen == "patchmatch":
+        assert len(points) > 100

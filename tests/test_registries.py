@@ -16,7 +16,7 @@ from pipeline.render.engines import ENGINES
 def test_the_shipped_backends_are_found_in_their_packages():
     assert ENGINES.names() == ("cycles", "quicklook")
     assert MAPPERS.names() == ("global", "incremental", "known_poses", "navigation", "prior")
-    assert DENSE_METHODS.names() == ("colmap", "patchmatch", "sgbm") and MESHERS.names() == ("poisson",)
+    assert DENSE_METHODS.names() == ("auto", "colmap", "patchmatch", "sgbm") and MESHERS.names() == ("poisson",)
     kinds = {m.name: m.kind for m in MAPPERS}
     assert set(kinds.values()) <= set(KINDS) and kinds["known_poses"] == "reference" and kinds["prior"] == "sfm"
     assert kinds["navigation"] == "navigation" and [m.name for m in MAPPERS if m.needs_navigation] == ["navigation"]

@@ -311,7 +311,8 @@ class Reconstruction(Section):
     pose_angle_error: quantity("angle", ge=0.0) = Field(
         "0 deg", description="'known_poses': sigma of the attitude error (per axis) added to the simulated poses.")
     dense: backend_name(DENSE_METHODS, ("none",)) = Field(
-        "sgbm", description="Dense method (pipeline/reconstruct/dense_methods/): 'patchmatch': multi-view "
+        "sgbm", description="Dense method (pipeline/reconstruct/dense_methods/): 'auto': PatchMatch when its "
+                            "measured cost fits dense_budget, else SGBM; 'patchmatch': multi-view "
                             "PatchMatch stereo (CPU, numba); 'sgbm': OpenCV semi-global matching on rectified "
                             "pairs (CPU, fast); 'colmap': COLMAP PatchMatch, needs a CUDA build (refused "
                             "without); 'none'.")
@@ -320,6 +321,9 @@ class Reconstruction(Section):
     dense_levels: list[integer(ge=0, le=4)] = Field(
         [0], min_length=1, description="Pyramid levels SGBM runs at (0: full resolution, 1: half, 2: quarter); "
                                        "the points of every level are fused.")
+    dense_budget: Duration = Field(
+        "600 s", description="dense = 'auto': PatchMatch when its time, measured on one view and extrapolated, "
+                             "fits this; SGBM otherwise.")
     mvs_sources: integer(ge=1, le=16) = Field(4, description="PatchMatch: source views per reference view.")
     mvs_iterations: integer(ge=1, le=10) = Field(3, description="PatchMatch: propagation + refinement iterations.")
     mvs_level: integer(ge=0, le=4) = Field(

@@ -41,7 +41,9 @@ import numpy as np
 
 from numba import njit, prange  # this module is imported only when PatchMatch runs
 
-WINDOW_RADIUS = 3  # (2r+1)^2 = 49 samples per patch
+WINDOW_RADIUS = 3  # px: a 7 x 7 window ...
+WINDOW_STEP = 1  # ... every pixel (49 samples). 9 x 9 every 2nd pixel (25) halved the cost but, on the
+# 53-px test sphere, doubled the depth error (0.044 -> 0.068 px of disparity) and fused 94.9 % (< 95 %)
 SIGMA_COLOUR = 0.2  # bilateral weight: intensity differences in [0, 1] units
 SIGMA_SPATIAL = 3.0  # px
 MAX_COST = 0.6  # 1 - NCC above this is not a match (NCC < 0.4)
@@ -280,6 +282,24 @@ def _sweep(mask, depth, normal, cost, ref, srcs, R, t, f, cx, cy, dmin, dmax, of
 
 # ---------------------------------------------------------------------------------------------- driver
 
+_WARM = []
+
+
+def _warm(offs: np.ndarray) -> None:
+    """Compile (or load from numba's cache) the kernels on a tiny problem once per process, so that the
+    measured times, and the ``auto`` method's estimate from them, are the kernels' and not the compiler's."""
+    if _WARM:
+        return
+    m = np.ones((12, 12), bool)
+    img = np.random.default_rng(0).random((12, 12))
+    d, nrm, c = np.ones((12, 12)), np.zeros((12, 12, 3)), np.full((12, 12), 2.0)
+    args = (img, img[None].copy(), np.eye(3)[None], np.zeros((1, 3)) + [0.1, 0, 0], 10.0, 6.0, 6.0, 1.0, 2.0,
+            offs, 1, 0, 0)
+    _init(m, d, nrm, c, *args, SIGMA_COLOUR, SIGMA_SPATIAL)
+    _sweep(m, d, nrm, c, *args, 0, 0, SIGMA_COLOUR, SIGMA_SPATIAL)
+    _WARM.append(True)
+
+
 def state_bytes(width: int, height: int, sources: int) -> int:
     """Bytes held while one view is computed: reference + sources (float32), depth, normal, cost (float32)."""
     return width * height * (4 * (1 + sources) + 4 + 12 + 4)
@@ -334,7 +354,7 @@ def depth_range(points: np.ndarray, R: np.ndarray, t: np.ndarray, centre_cam: np
 
 def patchmatch(model: dict, images: Path, intr, *, sources: int = 4, iterations: int = 3, level: int = 0,
                baseline_rad: float = math.radians(10.0), seed: int = 0, token=None, max_points: int = 400_000,
-               min_intensity: float = 2.0 / 255.0, keep_maps: dict | None = None):
+               min_intensity: float = 2.0 / 255.0, keep_maps: dict | None = None, views=None):
     """PatchMatch MVS of a posed model: fused points, unit view directions, normals and facts.
 
     Parameters
@@ -350,6 +370,8 @@ def patchmatch(model: dict, images: Path, intr, *, sources: int = 4, iterations:
         Source views per reference, propagation + refinement iterations, pyramid level (0: full size).
     keep_maps : dict, optional
         Filled with ``name -> (depth, normal, cost, consistent)`` at the working level (tests).
+    views : sequence of int, optional
+        Reference views to compute (default: all); the others still serve as sources' images.
 
     Returns
     -------
@@ -365,8 +387,9 @@ def patchmatch(model: dict, images: Path, intr, *, sources: int = 4, iterations:
     h, w = intr.height >> level, intr.width >> level
     centre = np.median(model["points"], axis=0)
     src_of = select_sources(model["centres"], centre, baseline_rad, sources)
-    offs = np.array([(dx, dy) for dy in range(-WINDOW_RADIUS, WINDOW_RADIUS + 1)
-                     for dx in range(-WINDOW_RADIUS, WINDOW_RADIUS + 1)], np.int64)
+    offs = np.array([(dx, dy) for dy in range(-WINDOW_RADIUS, WINDOW_RADIUS + 1, WINDOW_STEP)
+                     for dx in range(-WINDOW_RADIUS, WINDOW_RADIUS + 1, WINDOW_STEP)], np.int64)
+    _warm(offs)
     started = time.monotonic()
     facts = {"views": n, "level": level, "sources": sources, "iterations": iterations, "window": 2 * WINDOW_RADIUS + 1,
              "state_bytes_per_view": state_bytes(w, h, sources), "skipped": {}}
@@ -374,7 +397,7 @@ def patchmatch(model: dict, images: Path, intr, *, sources: int = 4, iterations:
     pixels = 0
     with tempfile.TemporaryDirectory(prefix="sispo-mvs-") as scratch:
         scratch = Path(scratch)
-        for i in range(n):
+        for i in (range(n) if views is None else views):
             if token is not None:
                 token.check()
             if len(src_of[i]) == 0:
@@ -414,6 +437,8 @@ def patchmatch(model: dict, images: Path, intr, *, sources: int = 4, iterations:
             depth = np.load(scratch / f"d{i}.npy").astype(np.float64)
             normal = np.load(scratch / f"n{i}.npy").astype(np.float64)
             consistent = _consistency(depth, i, src_of[i], scratch, model, f, cx, cy, ranges)
+            if views is not None and not any(j in ranges for j in src_of[i]):
+                consistent = depth > 0  # a probe of one view: no source map to check against
             if keep_maps is not None:
                 keep_maps[names[i]] = (depth, normal, cache[i], consistent)
             v, u = np.nonzero(consistent)
@@ -429,6 +454,8 @@ def patchmatch(model: dict, images: Path, intr, *, sources: int = 4, iterations:
             views.append(to_cam / np.linalg.norm(to_cam, axis=1, keepdims=True))
         facts["consistency_s"] = time.monotonic() - started
     facts["pixels"] = pixels
+    facts["total_pixels"] = int(sum(int((_load(images, nm, level) > min_intensity).sum()) for nm in names)) \
+        if views is not None else pixels
     raw = int(sum(len(c) for c in clouds))
     facts["consistent_pixels"] = raw
     if not raw:

@@ -37,6 +37,7 @@ CANDIDATE_POINTS = "points.ply"
 DENSE_POINTS = "dense_points.ply"
 MESH = "mesh.ply"
 MESH_STEM = "mesh"
+WATERTIGHT = "mesh_watertight.ply"
 
 MIN_DENSE_POINTS = 500
 
@@ -59,6 +60,8 @@ class ReconstructStage(Stage):
         MESH: "the trimmed Poisson mesh, model frame (binary PLY)",
         f"{MESH_STEM}.obj": "the same mesh as OBJ",
         f"{MESH_STEM}.glb": "the same mesh as glTF binary",
+        WATERTIGHT: "the closed surface before trimming (Poisson), model frame: it invents the unseen side, "
+                    "so it is never the scored mesh",
     }
 
     def params(self, model) -> dict:
@@ -231,6 +234,10 @@ class ReconstructStage(Stage):
             else:
                 out["mesh_files"] = surface.export_mesh(mesh, folder, MESH_STEM)
                 out.update(mesh_vertices=int(len(mesh.vertices)), mesh_faces=int(len(mesh.faces)), mesh_from=source)
+            closed = mesher.watertight(work, cfg)
+            if closed is not None:
+                closed.export(folder / WATERTIGHT)
+                out["watertight_faces"] = int(len(closed.faces))
         elif mesher is not None:
             notes.append(f"only {len(points)} points: no mesh.")
         timings["mesh_s"] = time.monotonic() - started
@@ -252,6 +259,7 @@ class ReconstructStage(Stage):
             ["keypoints per frame (mean)", f"{r['keypoints_mean']:.0f}"],
             ["verified pairs", r["verified_pairs"]], ["sparse points", r["points"]],
             ["dense points", r["dense_points"]], ["mesh vertices / faces", f"{r['mesh_vertices']} / {r['mesh_faces']}"],
+            ["watertight surface faces (before trimming; not scored)", r.get("watertight_faces", "–")],
         ])
         body += rep.table(["step", "time [s]"], [[k[:-2], f"{v:.2f}"] for k, v in r["timings_s"].items()], (1,))
         for line in r["diagnoses"] + r["notes"]:

@@ -28,5 +28,10 @@ class Mesher(Backend):
         """
         raise NotImplementedError
 
+    def watertight(self, work: Path, cfg):
+        """The closed surface before trimming, when the mesher makes one (after :meth:`mesh` in the same
+        ``work`` folder), else None: a separate, labelled product, never the scored mesh."""
+        return None
+
 
 MESHERS: Registry[Mesher] = Registry("mesher", __name__)
