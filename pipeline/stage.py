@@ -208,6 +208,11 @@ class Stage:
         """Compute one item into ``folder``; return a JSON-native result."""
         raise NotImplementedError
 
+    def item_work(self, ctx: StageContext, items: list[str]) -> dict[str, float] | None:
+        """Expected work of each item still to compute (any unit, only ratios count), or None when the
+        items cost about the same; the progress ETA weighs the items by it."""
+        return None
+
     def chunk_size(self, ctx: StageContext) -> int:
         """How many items one :meth:`run_chunk` call takes (e.g. frames per render worker)."""
         return 1
@@ -296,4 +301,4 @@ def commit_stage(stage: Stage, ctx: StageContext, item_entries: dict[str, Entry]
         check_outputs(stage, writer.folder, stage.outputs, "stage")
         writer.items = {item: e.key for item, e in item_entries.items()}
         writer.refs = dict(ctx.refs)  # sub-results the stage cached on its own stay referenced for gc
-    return ctx.cache.get(ctx.key)
+    return ctx.cache.committed(ctx.key)  # done only with a readable entry

@@ -86,6 +86,14 @@ class RenderStage(Stage):
         finally:
             shutil.rmtree(state.folder, ignore_errors=True)
 
+    def item_work(self, ctx: StageContext, items: list[str]) -> dict[str, float]:
+        """Pixel-samples of each frame's render window (the far frames of a fly-by are a few pixels, the
+        closest ones most of the work: an unweighted ETA was 345 s for a run of 660 s)."""
+        from ..render.job import frame_work
+
+        prep = ctx.state
+        return {item: frame_work(prep.specs[item], prep.width, prep.height) for item in items}
+
     def run_chunk(self, ctx: StageContext, items: list[str], commit, fail) -> None:
         """Frames out of view are committed empty; the engine renders the others, committed as they finish.
 
@@ -158,6 +166,8 @@ class RenderStage(Stage):
                            prep.device_used or "not reported"),
             "note": engine.note(ctx.model),
             "engine": ctx.model.render.engine,
+            # an engine that samples nothing or ran elsewhere says so (quick-look: no spp, its GL device)
+            **engine.summary(prep),
         }
 
     def report(self, ctx: StageContext, entry) -> list[tuple[str, str]]:
@@ -165,7 +175,8 @@ class RenderStage(Stage):
 
         r = entry.result
         rows = [["frames", f"{r['frames']} ({r['empty_frames']} out of view, {r['zoomed_frames']} sub-pixel zoomed)"],
-                ["samples per pixel", r["samples_why"]],
+                ["samples per pixel", r["samples_why"]] if r.get("samples") is not None else
+                ["sampling", r["samples_why"]],
                 ["time per frame", f"mean {r['seconds_per_frame_mean']:.2f} s, max {r['seconds_per_frame_max']:.2f} s"],
                 ["rendered area", f"{100 * r['rendered_area_fraction_mean']:.1f} % of the frame (crop to the body)"],
                 ["device", r.get("device", "")]]
