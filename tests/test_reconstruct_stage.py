@@ -68,14 +68,25 @@ def test_scores_are_finite_and_within_loose_bounds(flyby):
     for cand in ev["candidates"].values():
         assert all(math.isfinite(v) for v in cand["metrics"].values())
     known = ev["candidates"]["known_poses"]
-    # the simulated poses themselves: alignment is the identity and cameras have no error
-    assert known["alignment"]["scale"] == pytest.approx(1.0, abs=1e-9)
-    assert known["cameras"]["position_error_m_max"] < 1e-6
-    # sparse points from exact poses: the median error is a few pixels (GSD 3.45 m = 0.9 % R here)
-    assert known["metrics"]["accuracy_median_pct_R"] < 5.0
+    # the exact-pose triangulation as it is (the bound): sparse median a few pixels (GSD 3.45 m = 0.9 % R)
+    assert ev["scores"]["bound"]["model"] == "known_poses"
+    assert ev["scores"]["bound"]["sparse"]["accuracy_median_pct_R"] < 5.0
+    # its mission placement is by its cameras against the [navigation] knowledge: the cameras then carry
+    # the orbit-determination offset the knowledge was given, and nothing of the truth
+    from pipeline.project import load_project
+    from pipeline.scene.navigation import knowledge
+    from pipeline.stages.scene import FRAMES
+
+    nav = load_project(folder / "flyby.sispo").model.navigation
+    assert nav.enabled
+    with np.load(folder / "out" / "stages" / "scene" / FRAMES) as arrays:
+        offset = float(np.mean(knowledge(dict(arrays), nav).position_error_m))
+    assert offset > 100.0 and known["cameras"]["position_error_m_mean"] == pytest.approx(offset, rel=0.05)
+    assert known["alignment"]["scale"] == pytest.approx(1.0, abs=1e-6)
     mesh = ev["metrics"]
     assert 0.0 <= mesh["completeness_observed"] <= 1.0 and 0.0 <= mesh["fscore"] <= 1.0
-    assert mesh["accuracy_median_pct_R"] < 50.0 and ev["observed_fraction"] > 0.1
+    assert math.isfinite(mesh["accuracy_median_m"]) and ev["observed_fraction"] > 0.1
+    assert ev["scores"]["shape"]["mesh"]["accuracy_median_pct_R"] < 50.0
     out = folder / "out" / "stages" / "evaluate"
     header = (out / "recon_error.ply").read_bytes()[:400]
     assert b"property float error_m" in header

@@ -2,7 +2,8 @@
 
 * **mission** — the model placed in the body frame by what a mission knows: a similarity from the
   reconstruction's own cameras to the known camera poses (:func:`mission_placement`; the ``[navigation]``
-  knowledge when the project has it, else the simulated poses). No fit to the truth: the headline number.
+  knowledge when the project has it, else the simulated poses), or as it is for a model the navigation
+  mapper built from that knowledge in the body frame. No fit to the truth: the headline number.
 * **shape** — the mission-placed model moved by a rigid (never scaled) fit to the truth
   (:func:`shape_fit`, trimmed ICP): the error of the shape alone. The fit's shift and rotation are part
   of the score: a fit that moves the model 57 m has hidden 57 m of placement error.

@@ -108,10 +108,20 @@ class EvaluateStage(Stage):
             cand_dir = recon_entry.file(cand["folder"])
             arrays = dict(np.load(cand_dir / MODEL))
             f = arrays["frames"]
-            mission = scores.mission_placement(arrays["R"], arrays["centres"], R_known[f], c_known[f])
+            if cand.get("kind") == "navigation" and ctx.model.navigation.enabled:
+                # built from the knowledge in the body frame: the mission takes it as it is
+                mission, where = (1.0, np.eye(3), np.zeros(3)), "as built by the navigation mapper from " + placement
+            else:
+                mission = scores.mission_placement(arrays["R"], arrays["centres"], R_known[f], c_known[f])
+                where = placement
             pts = align.apply(*mission, arrays["points"])
             m_metrics, m_signed = measure(pts, None)
-            info, starts = {"placement": placement}, {}
+            info, starts = {"placement": where}, {}
+            if ctx.model.navigation.enabled:  # the shape fit may start from the true poses (a km-sized OD
+                # offset on a body of a few hundred metres is beyond what ICP pulls in)
+                truth_sim = align.from_cameras(arrays["R"], arrays["centres"], scene["R_cam_from_body"][f],
+                                               scene["cam_pos_body_m"][f])
+                starts["simulated poses"] = scores.start_from_similarity(mission, truth_sim, arrays["points"])
             if ref_dir is not None and ref_dir != cand_dir:
                 tracks = from_tracks(cand_dir, ref_dir)
                 if tracks is not None:  # a start of the shape fit, and the mirror test
@@ -146,7 +156,7 @@ class EvaluateStage(Stage):
         timings["bound_s"] = time.monotonic() - t0
         scored = how["scored_model"]
         ch = candidates[chosen]
-        sc = {scores.MISSION: {"model": chosen, "placement": placement,
+        sc = {scores.MISSION: {"model": chosen, "placement": ch["alignment"]["placement"],
                                "sparse": ch["metrics"] if scored != scores.BOUND else None},
               scores.SHAPE: {"model": chosen, "sparse": ch.get("shape"), "sparse_fit": ch.get("shape_fit")},
               scores.BOUND: {"model": bound[0], "label": scores.BOUND_LABEL, "sparse": bound[1]}}
