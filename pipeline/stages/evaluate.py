@@ -113,7 +113,7 @@ class EvaluateStage(Stage):
                 mission, where = (1.0, np.eye(3), np.zeros(3)), "as built by the navigation mapper from " + placement
             else:
                 mission = scores.mission_placement(arrays["R"], arrays["centres"], R_known[f], c_known[f])
-                where = placement
+                where = "by its cameras against " + placement
             pts = align.apply(*mission, arrays["points"])
             m_metrics, m_signed = measure(pts, None)
             info, starts = {"placement": where}, {}
@@ -276,7 +276,8 @@ class EvaluateStage(Stage):
             return [(self.title, f"<p>Not evaluated: {rep.escape(r.get('reason', ''))}.</p>")]
         body = f"<p>R (volume-equivalent radius) = {r['radius_m']:.2f} m, tau = {r['tolerance'] * 100:g} % R = " \
                f"{r['tau_m']:.3f} m; observed (lit and seen) share of the surface: {100 * r['observed_fraction']:.1f} %. " \
-               f"Mission placement: by each model's cameras against {rep.escape(r.get('placement', ''))}.</p>"
+               f"Mission placement: each model's cameras against {rep.escape(r.get('placement', ''))} (a navigation-" \
+               "mapper model as built from that knowledge).</p>"
         body += headline_html(r)
         rejected = r.get("choice", {}).get("rejected", {})
         rows = []
@@ -360,10 +361,11 @@ def headline_html(r: dict) -> str:
         rows.append([f"{product}: F whole surface"] + col(lambda m, score: f"{m['fscore_all']:.3f}"))
         fit = r["scores"][SHAPE].get(f"{product}_fit") or {}
         rows.append([f"{product}: placement"] + [
-            f"its cameras against {r['scores'][MISSION]['placement']}" if cells[MISSION] is not None
+            r["scores"][MISSION]["placement"] if cells[MISSION] is not None
             else r["scores"][MISSION].get("note", "–"),
             f"the fit moved it {fit['shift_m']:.2f} m and {fit['rotation_deg']:.3f} deg" if fit else "–",
-            BOUND_LABEL if cells[BOUND] is not None else "–"])
+            BOUND_LABEL if cells[BOUND] is not None else
+            "no mesh of the exact-pose triangulation in this run (only the chosen model is meshed)"])
     body += rep.table(["", "mission (the headline)", "shape", "bound"], rows)
     body += (f"<p>Observed surface (lit and seen in at least one frame): {100 * r['observed_fraction']:.1f} % of the "
              f"body; F observed uses the completeness of that part, F whole surface that of the whole body. "
