@@ -244,6 +244,8 @@ def _sweep(mask, depth, normal, cost, ref, srcs, R, t, f, cx, cy, dmin, dmax, of
                 if den >= -1e-12:
                     continue
                 d = depth[vv, uu] * (nx * qx + ny * qy + nz * qz) / den
+                if nx == bx and ny == by and nz == bz and abs(d - bd) <= 1e-9 * bd:
+                    continue  # the plane this pixel already holds (converged regions share planes)
                 if d < dmin or d > dmax:
                     continue
                 c = _plane_cost(ref_vals, weights, offs, u, v, d, nx, ny, nz, srcs, R, t, f, cx, cy, nbest, costs)

@@ -47,7 +47,7 @@ class ReconstructStage(Stage):
 
     name = "reconstruct"
     title = "Reconstruction"
-    STAGE_VERSION = 10
+    STAGE_VERSION = 11
     depends_on = ("scene", "compose", "compress")
     outputs = {
         SPARSE: "the chosen COLMAP model (cameras.bin, images.bin, points3D.bin), model frame",
