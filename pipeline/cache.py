@@ -67,7 +67,7 @@ def entry_label(meta: dict | None, key: str, label: str = "") -> str:
     meta = meta if isinstance(meta, dict) else {}
     stage = meta.get("stage") if isinstance(meta.get("stage"), str) else ""
     item = meta.get("item") if isinstance(meta.get("item"), str) else ""
-    name = f"{stage} item {item}" if stage and item else (stage or label or "entry")
+    name = f"{stage} item {item}" if stage and item else (stage or label or "unknown stage")
     return f"{name} ({key[:12]})"
 
 
@@ -294,7 +294,8 @@ class Cache:
         meta, reason = check_entry(path, key, hash_files=False) if path.exists() else (None, "absent")
         return None if reason else Entry(key, path, meta, self)
 
-    def _quarantine(self, key: str, path: Path, meta: dict | None, reason: str, label: str = "") -> None:
+    def _quarantine(self, key: str, path: Path, meta: dict | None, reason: str, label: str = "",
+                    then: str = "recomputing") -> None:
         """Move a damaged entry to ``quarantine/`` (one rename) and say so in one line."""
         self.quarantine.mkdir(parents=True, exist_ok=True)
         name = f"{key}-{uuid.uuid4().hex[:8]}"
@@ -305,7 +306,7 @@ class Cache:
         (self.quarantine / f"{name}.reason").write_text(f"{time.time():.0f} {reason}\n", "utf-8")
         with self._lock:
             self._verified.pop(key, None)
-            line = f"cache entry {entry_label(meta, key, label)} is damaged: {reason}; moved to quarantine/, recomputing"
+            line = f"cache entry {entry_label(meta, key, label)} is damaged: {reason}; moved to quarantine/, {then}"
             self.damaged.append(line)
         log.warning(line)
 
@@ -318,10 +319,12 @@ class Cache:
         bad = []
         paths = sorted(p for p in self.objects.glob("*/*") if p.is_dir())
         good: dict[str, dict] = {}
+        metas: dict[str, dict | None] = {}
         for path in paths:
             meta, reason = check_entry(path, path.name)
             if reason:
                 bad.append((path.name, entry_label(meta, path.name), reason))
+                metas[path.name] = meta
             else:
                 good[path.name] = meta
         broken = {key for key, _, _ in bad}
@@ -334,7 +337,7 @@ class Cache:
         if repair:
             for key, label, reason in bad:
                 if key in broken:
-                    self._quarantine(key, self._path(key), None, reason, label)
+                    self._quarantine(key, self._path(key), metas.get(key), reason, then="the next run recomputes it")
         return bad
 
     def drop(self, key: str) -> None:

@@ -223,7 +223,11 @@ def cmd_cache(args) -> int:
     """Cache maintenance."""
     from .cache import Cache
 
-    cache = Cache(args.cache)
+    try:
+        cache = Cache(args.cache)
+    except OSError as exc:  # a file where the folder should be, or no permission: one line
+        print(f"sispo: error: cache folder {args.cache or 'default'}: {exc.strerror or exc}", file=sys.stderr)
+        return EXIT_INVALID
     if args.action == "info":
         keys = cache.keys()
         size = sum(f.stat().st_size for f in cache.objects.rglob("*") if f.is_file())

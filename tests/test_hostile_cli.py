@@ -189,3 +189,11 @@ def test_gc_keeps_a_live_writers_temp_folder_and_removes_a_dead_ones(tmp_path):
     cache.gc()
     assert live.exists() and foreign_new.exists()
     assert not dead.exists() and not foreign_old.exists()
+
+
+def test_cache_commands_on_a_file_fail_in_one_line(tmp_path):
+    a_file = tmp_path / "a-file"
+    a_file.write_text("x")
+    for action in ("info", "gc", "verify"):
+        code, err = _cli(["cache", action, "--cache", str(a_file)])
+        assert code == 2 and "cache folder" in _one_line(err), err
