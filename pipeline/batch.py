@@ -170,7 +170,7 @@ def _write_run(result: RunResult, folder: Path, graph: Graph, cache: Cache, *, p
                                 executor=executor)
     except OSError as exc:
         why = f"cannot write the results folder {folder}: {exc.strerror or exc}"
-        log.error(why)
+        log.info(why)  # the command line prints the run error once
         result.status, result.error = "failed", f"{result.error}; {why}" if result.error else why
         try:
             manifest = build_manifest(result.run.project, result.run.run_id, result.run.label, result.records,
