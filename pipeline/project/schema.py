@@ -216,8 +216,10 @@ class Render(Section):
     crop_margin: integer(ge=0, le=4096) = Field(
         16, description="Render window: margin around the body's projected box [px] (pixels outside stay black).")
     seed: integer(ge=0) = 0
-    chunk_size: integer(ge=1, le=10_000) = Field(8, description="Frames per render worker.",
-                                                json_schema_extra={"affects_output": False})
+    chunk_size: Union[Literal["auto"], integer(ge=1, le=10_000)] = Field(
+        "auto", description="Frames per render worker; 'auto': the frames split evenly over the jobs, one worker "
+                            "(start-up, mesh, BVH) per job for the whole run.",
+        json_schema_extra={"affects_output": False})
     frame_timeout: Union[Literal["auto"], quantity("time", gt=0)] = Field(
         "auto", description="A worker silent this long per frame is killed; 'auto': 4x the frame's expected time "
                             "(pixels x samples x measured rate), at least 120 s.",
@@ -329,7 +331,8 @@ class Reconstruction(Section):
     pose_angle_error: quantity("angle", ge=0.0) = Field(
         "0 deg", description="'known_poses': sigma of the attitude error (per axis) added to the simulated poses.")
     dense: backend_name(DENSE_METHODS, ("none",)) = Field(
-        "sgbm", description="Dense method (pipeline/reconstruct/dense_methods/): 'patchmatch': multi-view "
+        "sgbm", description="Dense method (pipeline/reconstruct/dense_methods/): 'auto': PatchMatch when its "
+                            "measured cost fits dense_budget, else SGBM; 'patchmatch': multi-view "
                             "PatchMatch stereo (CPU, numba); 'sgbm': OpenCV semi-global matching on rectified "
                             "pairs (CPU, fast); 'colmap': COLMAP PatchMatch, needs a CUDA build (refused "
                             "without); 'none'.")
@@ -338,6 +341,9 @@ class Reconstruction(Section):
     dense_levels: list[integer(ge=0, le=4)] = Field(
         [0], min_length=1, description="Pyramid levels SGBM runs at (0: full resolution, 1: half, 2: quarter); "
                                        "the points of every level are fused.")
+    dense_budget: Duration = Field(
+        "600 s", description="dense = 'auto': PatchMatch when its time, measured on one view and extrapolated, "
+                             "fits this; SGBM otherwise.")
     mvs_sources: integer(ge=1, le=16) = Field(4, description="PatchMatch: source views per reference view.")
     mvs_iterations: integer(ge=1, le=10) = Field(3, description="PatchMatch: propagation + refinement iterations.")
     mvs_level: integer(ge=0, le=4) = Field(
@@ -388,7 +394,7 @@ class Evaluation(Section):
     tolerance: number(gt=0, le=1) = Field(0.01, description="Distance threshold tau as a fraction of the body radius.")
     sample_points: integer(ge=100, le=100_000_000) = Field(
         200_000, description="Area-uniform samples on the truth (and on the reconstructed mesh).")
-    icp: bool = Field(True, description="Refine the camera-based alignment by ICP on the surface.")
+    icp: bool = Field(True, description="Compute the shape score: a rigid (never scaled) ICP fit of each model to the truth.")
     visibility_raster: integer(ge=32, le=4096) = Field(
         256, description="Raster size of the occlusion and shadow tests (pixels across the body).")
     seed: integer(ge=0) = 0
