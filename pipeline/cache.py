@@ -369,7 +369,11 @@ class Cache:
         """
         fd = os.open(self.root / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o666)
         try:
-            fcntl.flock(fd, fcntl.LOCK_SH)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_SH)
+            except OSError as exc:  # a filesystem without locks (some NFS setups): gc then refuses to run
+                log.warning("cache %s: cannot lock %s (%s); cache gc cannot see this run", self.root, LOCK_FILE,
+                            exc.strerror or exc)
             yield
         finally:
             os.close(fd)  # closing releases the lock
@@ -466,6 +470,9 @@ class Cache:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except BlockingIOError:
                 return {"removed": 0, "kept": len(self.keys()), "bytes_freed": 0, "busy": True}
+            except OSError as exc:  # no locks on this filesystem: a running run cannot be seen, so remove nothing
+                return {"removed": 0, "kept": len(self.keys()), "bytes_freed": 0, "busy": True,
+                        "no_lock": exc.strerror or str(exc)}
             return self._gc(dry_run, tmp_min_age_s)
         finally:
             os.close(fd)

@@ -249,6 +249,10 @@ def cmd_cache(args) -> int:
             return EXIT_STAGE_FAILED
         return EXIT_OK
     stats = cache.gc(dry_run=args.dry_run)
+    if stats.get("no_lock"):
+        print(f"sispo: cache {cache.root}: cannot lock gc.lock ({stats['no_lock']}), so running runs cannot be seen; "
+              "nothing removed", file=sys.stderr)
+        return EXIT_STAGE_FAILED
     if stats.get("busy"):
         print(f"sispo: cache {cache.root} is in use by a running batch or GUI run; nothing removed (run gc when it "
               "ends)", file=sys.stderr)

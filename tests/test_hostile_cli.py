@@ -197,3 +197,22 @@ def test_cache_commands_on_a_file_fail_in_one_line(tmp_path):
     for action in ("info", "gc", "verify"):
         code, err = _cli(["cache", action, "--cache", str(a_file)])
         assert code == 2 and "cache folder" in _one_line(err), err
+
+
+def test_gc_without_file_locks_removes_nothing_and_says_why(tmp_path, monkeypatch):
+    import fcntl
+
+    import pipeline.cache as cache_mod
+
+    cache = Cache(tmp_path / "c")
+    orphan = cache._path("ab" * 32)
+    orphan.mkdir(parents=True)
+    (orphan / "x").write_text("unreferenced")
+
+    def no_locks(fd, op):
+        raise OSError(37, "No locks available")
+
+    monkeypatch.setattr(cache_mod.fcntl, "flock", no_locks)
+    code, err = _cli(["cache", "gc", "--cache", str(tmp_path / "c")])
+    assert code == 3 and "cannot lock" in _one_line(err) and orphan.exists()
+    assert fcntl is not None
