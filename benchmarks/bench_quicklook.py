@@ -179,12 +179,13 @@ def reference_noise(a: np.ndarray, b: np.ndarray) -> float:
     return float((np.abs(a[..., 0] - b[..., 0])[lit] / mean[lit]).mean() / math.sqrt(2.0))
 
 
-CONFIGS = [  # label, renderer options (all at supersample 1: the preview's setting)
-    ("levers off", {"lod": False, "cull": False, "smooth": False, "cache_shadow": False}),
-    ("full mesh", {"lod": False}),
-    ("LOD facet 1.5 px", {"lod": True, "facet_px": 1.5}),
-    ("LOD facet 2 px", {"lod": True, "facet_px": 2.0}),
-    ("LOD facet 3 px", {"lod": True, "facet_px": 3.0}),
+CONFIGS = [  # label, renderer options, supersample (1: the preview's setting; the batch engine uses 2)
+    ("levers off", {"lod": False, "cull": False, "smooth": False, "cache_shadow": False}, 1),
+    ("full mesh", {"lod": False}, 1),
+    ("full mesh, supersample 2", {"lod": False}, 2),
+    ("LOD facet 1.5 px", {"lod": True, "facet_px": 1.5}, 1),
+    ("LOD facet 2 px", {"lod": True, "facet_px": 2.0}, 1),
+    ("LOD facet 3 px", {"lod": True, "facet_px": 3.0}, 1),
 ]
 
 
@@ -198,16 +199,16 @@ def load_baseline(path: str):
     return module.QuickLookRenderer
 
 
-def speed(renderer, frames: list, optics: tuple, model, seconds: float) -> dict:
+def speed(renderer, frames: list, optics: tuple, model, seconds: float, ss: int) -> dict:
     """Frames per second (wall) and CPU milliseconds per frame cycling through ``frames``, after a warm-up."""
     from pipeline.render.job import model_albedo
 
     focal, cx, cy = optics
     args = (SIZE, SIZE, focal, cx, cy, model.body.reflectance, model_albedo(model.body), model.body.roughness)
-    renderer.render(frames[0], *args, supersample=1)
+    renderer.render(frames[0], *args, supersample=ss)
     n, t0, c0 = 0, time.perf_counter(), time.process_time()
     while n < 10 or time.perf_counter() - t0 < seconds:
-        renderer.render(frames[(n + 1) % len(frames)], *args, supersample=1)
+        renderer.render(frames[(n + 1) % len(frames)], *args, supersample=ss)
         n += 1
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     return {"fps": n / wall, "cpu_ms_per_frame": 1e3 * cpu / n, "frames": n,
@@ -245,22 +246,23 @@ def main() -> int:
     k0 = poses["k"]
     flyby = [QuickLookFrame(np.asarray(a["cam_pos_body_m"][k]), np.asarray(a["R_cam_from_body"][k]).T,
                             np.asarray(a["sun_dir_body"][k])) for k in range(max(0, k0 - 10), min(len(a["t_s"]), k0 + 10))]
-    configs = [(label, QuickLookRenderer, opts) for label, opts in CONFIGS]
+    configs = [(label, QuickLookRenderer, opts, ss) for label, opts, ss in CONFIGS]
     if args.baseline:
-        configs.insert(0, (f"baseline ({args.baseline})", load_baseline(args.baseline), {}))
+        configs.insert(0, ("baseline (--baseline)", load_baseline(args.baseline), {}, 1))
     noise = reference_noise(refs[(NOISE_PHASE, 1000 + NOISE_PHASE)], refs[(NOISE_PHASE, 5000 + NOISE_PHASE)])
     ref_facts = json.loads((Path(args.refs) / f"ref_p{PHASES[0]:03d}_s{1000 + PHASES[0]}_{args.spp}spp.json").read_text())
     rows, load = [], [os.getloadavg()[0]]
     body = model.body
-    for label, cls, opts in configs:
+    for label, cls, opts, ss in configs:
         renderer = cls(verts, faces, **opts)
-        row = {"config": label, "options": opts, "same_sun": speed(renderer, same, optics, model, args.seconds),
-               "flyby": speed(renderer, flyby, optics, model, args.seconds), "error": {}}
+        row = {"config": label, "options": opts, "supersample": ss, "error": {},
+               "same_sun": speed(renderer, same, optics, model, args.seconds, ss),
+               "flyby": speed(renderer, flyby, optics, model, args.seconds, ss)}
         load.append(os.getloadavg()[0])
         for phase in PHASES:
             frame = QuickLookFrame(poses["cam_pos"], poses["R_body_from_cam"], poses["suns"][phase])
             rad, alpha = renderer.render(frame, SIZE, SIZE, *optics, body.reflectance, model_albedo(body), body.roughness,
-                                         supersample=1)
+                                         supersample=ss)
             row["error"][str(phase)] = agreement(rad, alpha, refs[(phase, 1000 + phase)])
         row["gl_renderer"] = getattr(renderer, "gl_renderer", renderer.ctx.info.get("GL_RENDERER", ""))
         renderer.release()
@@ -274,14 +276,14 @@ def main() -> int:
           f"{ref_facts['cpu_s_per_frame']:.0f} CPU-s per reference frame")
     print(f"LOD chain built once per mesh: {lod_build['wall_s']:.1f} s wall, {lod_build['cpu_s']:.1f} CPU-s, "
           f"levels {lod_build['levels']}")
-    head = (f"{'configuration':<22} {'triangles':>9} {'shadow':>8} | {'same Sun':>8} {'CPU ms':>7} | {'fly-by':>7} "
+    head = (f"{'configuration':<24} {'triangles':>9} {'shadow':>8} | {'same Sun':>8} {'CPU ms':>7} | {'fly-by':>7} "
             f"{'CPU ms':>7} | {'IoU':>6} | " + " ".join(f"{'mean ' + str(p):>8}" for p in PHASES) + f" {'p95 100':>8} "
             f"{'partial':>8} {'flux 100':>9}")
     print(head)
     print("-" * len(head))
     for r in rows:
         e = r["error"]
-        print(f"{r['config'][:22]:<22} {r['same_sun']['triangles']:>9} {r['same_sun']['shadow_triangles']:>8} | "
+        print(f"{r['config'][:24]:<24} {r['same_sun']['triangles']:>9} {r['same_sun']['shadow_triangles']:>8} | "
               f"{r['same_sun']['fps']:8.1f} {r['same_sun']['cpu_ms_per_frame']:7.1f} | {r['flyby']['fps']:7.1f} "
               f"{r['flyby']['cpu_ms_per_frame']:7.1f} | {min(m['iou'] for m in e.values()):6.4f} | "
               + " ".join(f"{100 * e[str(p)]['mean']:7.2f}%" for p in PHASES)
@@ -289,7 +291,7 @@ def main() -> int:
                 f"{100 * e[str(PHASES[-1])]['flux']:+8.2f}%")
     print("fps: wall clock on this shared machine; CPU ms: all threads of the process per frame. 'same Sun': the "
           "CA pose at 60 deg phase repeated; 'fly-by': the 20 frames around CA (the shadow map follows the turning body). "
-          "Errors: per-pixel relative over lit fully covered pixels at supersample 1; 'partial': silhouette pixels, apart.")
+          "Errors: per-pixel relative over lit fully covered pixels; 'partial': silhouette pixels, apart.")
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps({

@@ -29,7 +29,8 @@ from collections import OrderedDict
 import numpy as np
 
 MIN_FACES = 4_000
-FACET_PX = 2.0  # facet edge [px] the level of detail aims at (see docs/render.md for what it costs)
+FACET_PX = 1.5  # facet edge [px] the level of detail aims at: the coarsest kept within the error goal at 0-100 deg
+# phase (mean per-pixel error <= 2 % against Cycles; docs/render.md has what coarser facets cost and buy)
 _KEEP = 3  # meshes whose chains stay in memory (least recently used dropped first)
 
 
