@@ -131,6 +131,20 @@ def bench_size(tmp: Path, width: int, height: int, ref_spp: int, quick: bool = F
     return rows
 
 
+def bench_chunks(tmp: Path, width: int, height: int, frames: int = 8) -> dict:
+    """The fixed cost per worker (start-up, mesh, BVH): ``frames`` frames at 1 spp by one-frame workers
+    and by one worker, CPU seconds of the render stage; (CPU_1 - CPU_all) / (frames - 1) per worker."""
+    out = {}
+    for chunk in (1, frames):
+        path = _project(tmp, width, height, **{"render.samples": 1, "sampling.frames": frames,
+                                               "render.chunk_size": chunk, "render.noise_check": False})
+        run = _render(path, tmp / f"cache-chunks-{chunk}")
+        out[chunk] = {"stage_wall_s": run["stage_s"], "stage_cpu_s": run["cpu_s"], "s_frame": run["s_frame"]}
+    fixed = (out[1]["stage_cpu_s"] - out[frames]["stage_cpu_s"]) / (frames - 1)
+    return {"size": f"{width}x{height}", "frames": frames, "one_frame_workers": out[1], "one_worker": out[frames],
+            "fixed_cpu_s_per_worker": fixed}
+
+
 def plot(rows: list[dict], path: Path) -> None:
     import matplotlib
 
@@ -159,9 +173,26 @@ def main() -> int:
     parser.add_argument("--out", default=str(ROOT / "build" / "bench" / "render.json"))
     parser.add_argument("--quick", action="store_true", help="1, 4 and auto spp only (a check of the script)")
     parser.add_argument("--size", default="640x512", help="the small size (WxH, same field of view)")
+    parser.add_argument("--chunks", action="store_true",
+                        help="only the fixed cost per worker: 8 frames at 1 spp, one-frame workers vs one worker "
+                             "(at --size; the truth mesh is the one of that pixel scale)")
     args = parser.parse_args()
     width, height = (int(v) for v in args.size.lower().split("x"))
     tmp = Path(tempfile.mkdtemp(prefix="sispo-bench-"))
+    if args.chunks:
+        try:
+            res = bench_chunks(tmp, width, height)
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+        for chunk, key in ((1, "one_frame_workers"), (res["frames"], "one_worker")):
+            r = res[key]
+            print(f"{res['size']} {res['frames']} frames, chunk {chunk}: stage {r['stage_wall_s']:.1f} s wall, "
+                  f"{r['stage_cpu_s']:.1f} s CPU ({r['s_frame']:.2f} s/frame rendering)")
+        print(f"fixed cost per worker: {res['fixed_cpu_s_per_worker']:.1f} CPU-s")
+        out = Path(args.out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(res, indent=1))
+        return 0
     try:
         rows = [] if args.only_full else bench_size(tmp, width, height, args.ref_spp, args.quick)
         if args.full or args.only_full:
