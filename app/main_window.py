@@ -222,10 +222,11 @@ class MainWindow(FileActions, QMainWindow):
         self.states, self.changed, self.last_records = None, [], None
         self._project_changed(reset_frame=True)
         m = document.project.model
+        scene = (f"closest approach {m.encounter.distance / 1e3:.6g} km at {m.encounter.speed / 1e3:.6g} km/s, "
+                 f"{m.sampling.frames} frames over {m.sampling.duration:g} s"
+                 if m.scene.kind == "flyby" else f"{m.sampling.frames} frames from given states")
         self.notify(f"<b>{m.project.name}</b> ({document.path.name if document.path else 'unsaved'}, schema "
-                    f"{m.schema_version}): closest approach {m.encounter.distance / 1e3:.6g} km at "
-                    f"{m.encounter.speed / 1e3:.6g} km/s, {m.sampling.frames} frames over {m.sampling.duration:g} s, "
-                    f"{m.instrument.width}×{m.instrument.height} px")
+                    f"{m.schema_version}): {scene}, {m.instrument.width}×{m.instrument.height} px")
 
     def apply_edit(self, path: str, value) -> bool:
         """Apply one form edit; an invalid value shows the batch mode's message under the field."""

@@ -177,8 +177,12 @@ def cmd_validate(args) -> int:
         return EXIT_INVALID
     m = project.model
     print(f"{Path(args.project).name}: valid (schema {m.schema_version}), {len(runs)} run(s)")
-    print(f"  encounter: {m.encounter.distance:.6g} m at {m.encounter.speed:.6g} m/s, {m.encounter.date.text}")
-    print(f"  sampling: {m.sampling.frames} frames over {m.sampling.duration:.6g} s ({m.sampling.mode})")
+    if m.scene.kind == "flyby":
+        print(f"  encounter: {m.encounter.distance:.6g} m at {m.encounter.speed:.6g} m/s, {m.encounter.date.text}")
+        print(f"  sampling: {m.sampling.frames} frames over {m.sampling.duration:.6g} s ({m.sampling.mode})")
+    else:
+        print(f"  scene: {m.sampling.frames} frames from given states ({m.scene.kind}), "
+              f"first at {m.scene.states[0].epoch.text}")
     print(f"  instrument: {m.instrument.width}x{m.instrument.height} px, f = {m.instrument.focal_length:.6g} m")
     print(f"  results: {project.output_dir}")
     for note in project.migrations:

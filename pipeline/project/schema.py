@@ -82,8 +82,10 @@ class Body(Section):
     pole_ra: Angle = Field("0 deg", description="Right ascension of the spin pole, ICRF [rad].")
     pole_dec: Latitude = Field("90 deg", description="Declination of the spin pole, ICRF [rad].")
     prime_meridian: Angle = Field("0 deg", description="Prime-meridian angle W0 at rotation_epoch [rad].")
-    rotation_period: Duration = Field("2.26 h", description="Sidereal rotation period [s].")
-    rotation_epoch: Optional[EpochField] = Field(None, description="Epoch of W0; default: encounter date.")
+    rotation_period: quantity("time", nonzero=True) = Field(
+        "2.26 h", description="Sidereal rotation period [s]; negative: retrograde (W decreases, as IAU W-rates may).")
+    rotation_epoch: Optional[EpochField] = Field(
+        None, description="Epoch of W0; default: encounter date (scene.epoch for explicit-state scenes).")
 
     @model_validator(mode="after")
     def _shape_source(self) -> "Body":
@@ -159,6 +161,87 @@ class Sampling(Section):
     def _times_for_list(self) -> "Sampling":
         if self.mode == "list" and (not self.times or len(self.times) != self.frames):
             raise ValueError("sampling.times: expected a list of 'frames' times when mode = 'list'")
+        return self
+
+
+Position = quantity("length")
+Velocity = quantity("speed")
+Vec3Number = tuple[number(), number(), number()]
+
+
+class StateFrame(Section):
+    """One frame given by states (``scene.kind = 'states'``): heliocentric ICRF, each value with its unit.
+
+    The camera attitude is one of ``camera_matrix``, ``camera_quaternion`` or ``camera_angle_axis`` (their
+    meaning is set by ``scene.attitude`` and ``scene.camera_axes``); none: the boresight is on the body centre
+    and +x along the relative velocity, as in a fly-by. The body's attitude is its rotation model (``[body]``
+    pole, W0 at rotation_epoch, period) unless the frame gives ``body_pole_ra``/``_dec``/``_prime_meridian``.
+    """
+
+    epoch: EpochField = Field(..., description="Epoch of the frame (mid-exposure, with time scale).")
+    sc_position: tuple[Position, Position, Position] = Field(..., description="Spacecraft position [m].")
+    body_position: tuple[Position, Position, Position] = Field(..., description="Body centre position [m].")
+    sc_velocity: tuple[Velocity, Velocity, Velocity] = Field(
+        ("0 m/s", "0 m/s", "0 m/s"), description="Spacecraft velocity [m/s] (trajectory export, roll hint).")
+    body_velocity: tuple[Velocity, Velocity, Velocity] = Field(
+        ("0 m/s", "0 m/s", "0 m/s"), description="Body velocity [m/s].")
+    camera_matrix: Optional[tuple[Vec3Number, Vec3Number, Vec3Number]] = Field(
+        None, description="3x3 rotation matrix, rows (see scene.attitude).")
+    camera_quaternion: Optional[tuple[number(), number(), number(), number()]] = Field(
+        None, description="Unit quaternion [w, x, y, z], scalar first, of the same rotation as camera_matrix.")
+    camera_angle_axis: Optional[tuple[Angle, number(), number(), number()]] = Field(
+        None, description="[angle, x, y, z]: the rotation by angle about the axis (right-handed).")
+    body_pole_ra: Optional[Angle] = Field(None, description="Body pole right ascension at this epoch [rad].")
+    body_pole_dec: Optional[Latitude] = Field(None, description="Body pole declination at this epoch [rad].")
+    body_prime_meridian: Optional[Angle] = Field(None, description="Body prime-meridian angle W at this epoch [rad].")
+
+    @model_validator(mode="after")
+    def _one_attitude(self) -> "StateFrame":
+        given = [n for n in ("camera_matrix", "camera_quaternion", "camera_angle_axis") if getattr(self, n) is not None]
+        if len(given) > 1:
+            raise ValueError(f"scene.states: give one camera attitude, not {' and '.join(given)}")
+        body = [getattr(self, n) is None for n in ("body_pole_ra", "body_pole_dec", "body_prime_meridian")]
+        if any(body) and not all(body):
+            raise ValueError("scene.states: body_pole_ra, body_pole_dec and body_prime_meridian go together")
+        from ..scene.attitude import AttitudeError, check_rotation, matrix_from_angle_axis, unit_quaternion
+
+        try:  # a matrix that is no rotation, a far-off quaternion norm, a zero axis: refused here, not in a run
+            if self.camera_matrix is not None:
+                check_rotation(self.camera_matrix, "camera_matrix")
+            if self.camera_quaternion is not None:
+                unit_quaternion(self.camera_quaternion, "camera_quaternion")
+            if self.camera_angle_axis is not None:
+                matrix_from_angle_axis(self.camera_angle_axis[0], self.camera_angle_axis[1:])
+        except AttitudeError as exc:
+            raise ValueError(str(exc)) from None
+        return self
+
+
+class Scene(Section):
+    """How the geometry is given: a B-plane fly-by from [orbit] + [encounter], or explicit states."""
+
+    kind: Literal["flyby", "states"] = Field(
+        "flyby", description="'flyby': [orbit] + [encounter] + [sampling]; 'states': the frames of scene.states.")
+    epoch: Optional[EpochField] = Field(
+        None, description="Reference epoch (t = 0) of an explicit-state scene; default: the first state's epoch.")
+    attitude: Literal["icrf_to_camera", "camera_to_icrf"] = Field(
+        "icrf_to_camera", description="What the camera rotation maps: 'icrf_to_camera': v_cam = R v_icrf (Orekit's "
+        "attitude, SPICE's C-matrix); 'camera_to_icrf': v_icrf = R v_cam (the camera axes' directions in ICRF).")
+    camera_axes: Literal["opencv", "blender", "sispo"] = Field(
+        "opencv", description="Camera axes the attitude refers to: 'opencv' +z boresight, +x right, +y down; "
+        "'blender' -z boresight, +y up, +x right (Blender, OpenGL); 'sispo' +x boresight, +z up (SISPO 0.2.0).")
+    states: list[StateFrame] = Field(default_factory=list, description="The frames of a 'states' scene, in time order.")
+
+    @model_validator(mode="after")
+    def _states_given(self) -> "Scene":
+        if self.kind == "states":
+            if not self.states:
+                raise ValueError("scene.states: at least one [[scene.states]] table is needed when kind = 'states'")
+            for k in range(1, len(self.states)):
+                if self.states[k].epoch.seconds_since(self.states[k - 1].epoch) < 0:
+                    raise ValueError(f"scene.states[{k}].epoch: states must be in time order")
+        elif self.states:
+            raise ValueError(f"scene.states: given, but scene.kind = {self.kind!r} (set kind = 'states')")
         return self
 
 
@@ -390,8 +473,9 @@ class ProjectModel(Section):
     schema_version: int
     project: ProjectInfo = ProjectInfo()
     body: Body
-    orbit: Orbit
-    encounter: Encounter
+    scene: Scene = Scene()
+    orbit: Optional[Orbit] = None
+    encounter: Optional[Encounter] = None
     sampling: Sampling
     instrument: Instrument
     pointing: Pointing = Pointing()
@@ -413,6 +497,28 @@ class ProjectModel(Section):
         if isinstance(data, dict) and isinstance(data.get("navigation"), dict) and "enabled" not in data["navigation"]:
             data = {**data, "navigation": {**data["navigation"], "enabled": True}}
         return data
+
+    @model_validator(mode="before")
+    @classmethod
+    def _states_sampling(cls, data: Any) -> Any:
+        # an explicit-state scene has one frame per state: [sampling] then only sets the exposure
+        if isinstance(data, dict) and isinstance(data.get("scene"), dict) and data["scene"].get("kind") == "states":
+            states = data["scene"].get("states")
+            sampling = data.get("sampling", {})
+            if isinstance(states, list) and isinstance(sampling, dict):
+                data = {**data, "sampling": {"duration": "1 s", "frames": max(1, len(states)), **sampling}}
+        return data
+
+    @model_validator(mode="after")
+    def _scene_sections(self) -> "ProjectModel":
+        if self.scene.kind == "flyby":
+            for name in ("orbit", "encounter"):
+                if getattr(self, name) is None:
+                    raise ValueError(f"{name}: required field is missing (a fly-by scene needs [orbit] and [encounter])")
+        elif self.sampling.frames != len(self.scene.states):
+            raise ValueError(f"sampling.frames = {self.sampling.frames}: an explicit-state scene has one frame per "
+                             f"state ({len(self.scene.states)})")
+        return self
 
 
 SECTIONS = tuple(name for name in ProjectModel.model_fields if name != "schema_version")

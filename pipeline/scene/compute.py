@@ -9,15 +9,18 @@ from __future__ import annotations
 
 import math
 import warnings
-from dataclasses import dataclass
 
 import numpy as np
 
-from .geometry import (b_plane_direction, body_from_icrf, camera_from_icrf, flyby_relative, phase_angle,
+from .geometry import (b_plane_direction, camera_from_icrf, flyby_relative, phase_angle,
                        radec_to_unit, to_icrf, unit)
 from .orbit import state_from_elements
 from .pointing import apply_errors, pointing_errors
 from .sampling import frame_times
+from .states import build_states_scene
+from .table import SceneError, SceneTable, body_rotation, derived_columns, size_facts
+
+__all__ = ["COLUMNS", "SceneError", "SceneTable", "build_scene", "build_flyby_scene"]
 
 COLUMNS = {
     "t_s": "time from closest approach [s, TDB] (mid-exposure)",
@@ -42,18 +45,6 @@ COLUMNS = {
 }
 
 
-class SceneError(ValueError):
-    """The scenario is impossible (e.g. closest approach inside the body)."""
-
-
-@dataclass
-class SceneTable:
-    """Per-frame arrays (see :data:`COLUMNS`) and scalar facts of the encounter."""
-
-    arrays: dict[str, np.ndarray]
-    facts: dict[str, float | str]
-
-
 def approach_direction(enc, body_v_icrf: np.ndarray) -> np.ndarray:
     """Unit approach direction from the encounter settings."""
     if enc.approach == "body_velocity":
@@ -64,14 +55,21 @@ def approach_direction(enc, body_v_icrf: np.ndarray) -> np.ndarray:
 
 
 def build_scene(model) -> SceneTable:
-    """Compute the per-frame geometry of a project.
+    """Compute the per-frame geometry of a project (a fly-by, or explicit states: ``scene.kind``).
 
     Raises
     ------
     SceneError
         When closest approach lies inside the body.
     """
-    orbit, enc, smp, inst, body = model.orbit, model.encounter, model.sampling, model.instrument, model.body
+    if model.scene.kind == "states":
+        return build_states_scene(model)
+    return build_flyby_scene(model)
+
+
+def build_flyby_scene(model) -> SceneTable:
+    """The B-plane fly-by of ``[orbit]`` + ``[encounter]`` sampled by ``[sampling]``."""
+    orbit, enc, smp, body = model.orbit, model.encounter, model.sampling, model.body
     radius = 0.5 * body.diameter
     if enc.distance <= radius:
         raise SceneError(f"encounter.distance = {enc.distance:g} m is inside the body "
@@ -90,37 +88,26 @@ def build_scene(model) -> SceneTable:
         b_dir = b_plane_direction(u, sun_ca, enc.side, enc.b_plane_angle)
     rel_r, rel_v = flyby_relative(t, u, b_dir, enc.distance, enc.speed)
     sun_dir = unit(-body_r)
-    distance = np.linalg.norm(rel_r, axis=-1)
     R_nominal = camera_from_icrf(-rel_r, rel_v)
     theta, jitter = pointing_errors(t.size, model.pointing)
     R_cam = apply_errors(R_nominal, theta)
     epoch_rot = body.rotation_epoch or enc.date
-    w = body.prime_meridian + 2.0 * math.pi * (enc.date.seconds_since(epoch_rot) + t) / body.rotation_period
-    R_body = body_from_icrf(body.pole_ra, body.pole_dec, w)
-    R_cam_body = R_cam @ np.swapaxes(R_body, -1, -2)
-    focal_px = inst.focal_length / inst.pixel_pitch
+    R_body = body_rotation(body, epoch_rot, enc.date.seconds_since(epoch_rot) + t)
     jd2 = enc.date.jd2 + t / 86400.0
     arrays = {
         "t_s": t, "exposure_s": np.full_like(t, smp.exposure), "tdb_jd1": np.full_like(t, enc.date.jd1), "tdb_jd2": jd2,
         "body_r_m": body_r, "body_v_mps": body_v, "sc_r_m": body_r + rel_r, "sc_v_mps": body_v + rel_v,
         "rel_r_m": rel_r, "rel_v_mps": rel_v, "sun_dir": sun_dir,
         "R_cam_from_icrf": R_cam, "R_cam_from_icrf_nominal": R_nominal, "pointing_error_rad": theta,
-        "jitter_rate_radps": jitter, "R_body_from_icrf": R_body, "R_cam_from_body": R_cam_body,
-        "cam_pos_body_m": np.einsum("nij,nj->ni", R_body, rel_r),
-        "sun_dir_body": np.einsum("nij,nj->ni", R_body, sun_dir),
-        "distance_m": distance, "phase_rad": phase_angle(sun_dir, unit(rel_r)),
-        "apparent_diameter_px": 2.0 * np.arcsin(np.minimum(1.0, radius / distance)) * focal_px,
-        "gsd_m": (distance - radius) / focal_px,
+        "jitter_rate_radps": jitter, "R_body_from_icrf": R_body,
     }
+    derived_columns(model, arrays)
     facts = {
         "closest_approach_m": float(enc.distance), "closest_approach_tdb": enc.date.text,
-        "min_sampled_distance_m": float(distance.min()), "frames": int(t.size),
+        "min_sampled_distance_m": float(arrays["distance_m"].min()), "frames": int(t.size),
         "heliocentric_distance_au": float(np.linalg.norm(body_r_ca) / 149_597_870_700.0),
         "phase_at_ca_deg": float(math.degrees(phase_angle(sun_ca, b_dir))),
-        "max_apparent_diameter_px": float(arrays["apparent_diameter_px"].max()),
-        "min_apparent_diameter_px": float(arrays["apparent_diameter_px"].min()),
-        "body_fills_frame_frames": int(np.sum(arrays["apparent_diameter_px"] >= min(inst.width, inst.height))),
-        "sub_pixel_frames": int(np.sum(arrays["apparent_diameter_px"] < 1.0)),
+        **size_facts(model, arrays),
         "warnings": [str(w.message) for w in caught],
     }
     return SceneTable(arrays, facts)

@@ -75,11 +75,12 @@ class SceneStage(Stage):
     }
 
     def params(self, model) -> dict:
-        """Orbit, encounter, sampling, body, pointing, stars and the camera's optics."""
+        """Scene kind (fly-by: orbit and encounter; or the states), sampling, body, pointing, stars, optics."""
         inst = section_params(model.instrument)
+        geometry = {"orbit": section_params(model.orbit), "encounter": section_params(model.encounter)} \
+            if model.scene.kind == "flyby" else {"scene": section_params(model.scene)}
         return {
-            "orbit": section_params(model.orbit),
-            "encounter": section_params(model.encounter),
+            **geometry,
             "sampling": section_params(model.sampling),
             "body": section_params(model.body, exclude=("albedo", "albedo_convention", "reflectance", "shape_file")),
             "pointing": section_params(model.pointing),
@@ -200,7 +201,7 @@ class SceneStage(Stage):
                                                   creation_date=utc[0][:19]))
         ctx.token.check()
         facts.update(self._truth(ctx, float(a["gsd_m"].min()), folder))
-        if facts["truth_max_radius_m"] >= ctx.model.encounter.distance:
+        if facts["truth_max_radius_m"] >= facts["closest_approach_m"]:
             facts["warnings"].append("closest approach is within the body's largest radius: the spacecraft "
                                      "may pass through the surface")
         if ctx.model.stars.enabled:
