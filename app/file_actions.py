@@ -90,23 +90,48 @@ class FileActions:
         self.notify(f"New project from the example {name}; Save As to keep it.")
 
     def import_dialog(self) -> None:
-        """Import a SISPO 0.1.0 ``definition.json`` (warnings listed in the log) as a new unsaved project."""
+        """Import a SISPO 0.1.0 / 0.2.0 ``definition.json`` as a new unsaved project; its warnings in a list."""
         from pipeline.project.legacy import LegacyError, import_definition
 
         if not self.confirm_discard():
             return
-        path, _ = QFileDialog.getOpenFileName(self, "Import SISPO definition", "", "SISPO 0.1.0 definition (*.json)")
+        path, _ = QFileDialog.getOpenFileName(self, "Import SISPO definition", "",
+                                              "SISPO 0.1.0 / 0.2.0 definition (*.json)")
         if not path:
             return
         try:
             project, warnings = import_definition(path)
         except (LegacyError, ProjectError) as exc:
-            QMessageBox.warning(self, "Import failed", str(exc))
+            problems = getattr(exc, "problems", [str(exc)])
+            self.show_import_messages(f"Cannot import {Path(path).name}", problems, error=True)
             return
         self.set_document(ProjectDocument.from_text(project.to_toml(), None, base_path=Path(path)))
         for w in warnings:
             self.jobs.log.appendPlainText(f"import: {w}")
-        self.notify(f"Imported {Path(path).name} with {len(warnings)} warnings (see the log); Save As to keep it.")
+        self.show_import_messages(f"Imported {Path(path).name}: {len(warnings)} warnings", warnings)
+        self.notify(f"Imported {Path(path).name} with {len(warnings)} warnings (listed in the import window); "
+                    "Save As to keep it.")
+
+    def show_import_messages(self, title: str, lines: list[str], error: bool = False) -> None:
+        """A window listing an import's warnings (or problems), one per row, selectable and copyable."""
+        from PySide6.QtWidgets import QDialog, QDialogButtonBox, QLabel, QListWidget, QVBoxLayout
+
+        dialog = QDialog(self)
+        dialog.setWindowTitle(title)
+        layout = QVBoxLayout(dialog)
+        layout.addWidget(QLabel(("Problems (nothing was imported):" if error else
+                                 "What was converted, and how it differs from what SISPO did or meant:")))
+        listing = QListWidget(dialog)
+        listing.setWordWrap(True)
+        listing.setObjectName("import_messages")
+        listing.addItems(lines)
+        layout.addWidget(listing)
+        buttons = QDialogButtonBox(QDialogButtonBox.Close, parent=dialog)
+        buttons.rejected.connect(dialog.close)
+        layout.addWidget(buttons)
+        dialog.resize(900, 480)
+        self.import_messages = dialog  # kept (non-modal) so it stays open beside the project
+        dialog.show()
 
     # --- save ---------------------------------------------------------------------------------
     def save(self) -> bool:

@@ -75,8 +75,12 @@ def _sub_parser(command: str) -> argparse.ArgumentParser:
     if command == "validate":
         parser.add_argument("project")
     elif command == "import-sispo":
-        parser.add_argument("definition", help="SISPO 0.1.0 definition.json")
+        parser.add_argument("definition", help="SISPO 0.1.0 or 0.2.0 definition.json")
         parser.add_argument("-o", "--output", required=True, help="project file to write")
+        parser.add_argument("--from-version", choices=["0.1.0", "0.2.0"],
+                            help="the SISPO version the file was written for (default: detected from its keys)")
+        parser.add_argument("--as-intended", action="store_true",
+                            help="read the file's evident intent instead of what SISPO's code simulated")
         parser.add_argument("--overwrite", action="store_true", help="replace an existing output file")
     elif command == "examples":
         parser.add_argument("folder", nargs="?", default="sispo-examples", help="where to copy them")
@@ -191,7 +195,7 @@ def cmd_validate(args) -> int:
 
 
 def cmd_import(args) -> int:
-    """Convert a SISPO 0.1.0 definition.json."""
+    """Convert a SISPO 0.1.0 / 0.2.0 definition.json (every problem of the file on one line)."""
     from .project import ProjectError
     from .project.legacy import LegacyError, import_definition
 
@@ -201,7 +205,8 @@ def cmd_import(args) -> int:
               file=sys.stderr)
         return EXIT_INVALID
     try:
-        project, warnings = import_definition(args.definition, out)
+        project, warnings = import_definition(args.definition, out, version=args.from_version,
+                                              as_intended=args.as_intended)
     except (LegacyError, ProjectError) as exc:
         print(f"sispo: cannot import: {exc}", file=sys.stderr)
         return EXIT_INVALID

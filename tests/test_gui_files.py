@@ -108,8 +108,14 @@ def test_new_from_example_drop_and_layout(qtbot, quick_copy, monkeypatch, tmp_pa
 def test_import_sispo_definition(qtbot, monkeypatch):
     win = open_window(qtbot, None, wait_preview=False)
     monkeypatch.setattr("app.file_actions.QFileDialog.getOpenFileName",
-                        lambda *a, **k: (str(FIXTURES / "legacy" / "definition.json"), ""))
+                        lambda *a, **k: (str(FIXTURES / "legacy" / "sispo-0.2.0" / "oneshot_67p.json"), ""))
     win.import_dialog()
     assert win.document is not None and win.document.path is None
     assert "import:" in win.jobs.log.toPlainText() and "warnings" in win.banner.text()
+    from PySide6.QtWidgets import QListWidget
+
+    listing = win.import_messages.findChild(QListWidget, "import_messages")
+    rows = [listing.item(k).text() for k in range(listing.count())]
+    assert len(rows) > 20 and any("oneshot" in r for r in rows)  # every warning a row, not a 4-line log
+    win.import_messages.close()
     close_window(win, monkeypatch)
