@@ -8,6 +8,7 @@ killed run resumes with the finished items reused. This module knows no executor
 
 from __future__ import annotations
 
+import os
 import time
 import traceback
 from dataclasses import dataclass, field
@@ -29,6 +30,7 @@ class StageRecord:
     status: str = "pending"
     cache_hit: bool = False
     seconds: float = 0.0
+    cpu_s: float = 0.0  # CPU seconds of this process and its finished workers while the stage ran
     items_total: int = 0
     items_cached: int = 0
     items_failed: int = 0
@@ -73,6 +75,16 @@ class Graph:
         return [n for n in self.stages if n in need]
 
 
+def _cpu_seconds() -> float:
+    """User + system CPU seconds of this process and of its reaped children (render workers).
+
+    Stages running at the same time in one process (the runs of a study) share this clock, so a
+    stage's figure then includes the others'; a single run's stages run one after the other.
+    """
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
+
+
 def _run_items(stage: Stage, ctx: StageContext, record: StageRecord, force: bool, items: list[str],
                executor) -> dict[str, Entry]:
     record.items_total = len(items)
@@ -82,7 +94,7 @@ def _run_items(stage: Stage, ctx: StageContext, record: StageRecord, force: bool
     for item in items:
         if force:
             ctx.cache.drop(item_key(ctx.key, item))
-        entry = None if force else ctx.cache.get(item_key(ctx.key, item))
+        entry = None if force else ctx.cache.get(item_key(ctx.key, item), f"{stage.name} item {item}")
         if entry is not None:
             done[item] = entry
             record.items_cached += 1
@@ -90,17 +102,24 @@ def _run_items(stage: Stage, ctx: StageContext, record: StageRecord, force: bool
         else:
             todo.append(item)
     failures: dict[str, str] = {}
+    size = max(1, stage.chunk_size(ctx))
+    chunks = [todo[i:i + size] for i in range(0, len(todo), size)]
+    if chunks:  # before anything builds ctx.state, which may split the CPUs by ctx.threads
+        # fewer chunks than jobs: each running chunk gets the idle jobs' CPUs as threads (ctx.threads)
+        ctx.concurrency = max(1, min(ctx.concurrency, len(chunks)))
+    work = stage.item_work(ctx, todo) if todo else None  # expected work per item: an ETA that weighs them
+    if work:
+        ctx.progress.set_work(stage.name, sum(work.values()))
 
     def on_done(item: str, entry: Entry) -> None:
         done[item] = entry
-        ctx.progress.advance(stage.name)
+        ctx.progress.advance(stage.name, work=work.get(item, 0.0) if work else 0.0)
 
     def on_fail(item: str, message: str) -> None:
         failures[item] = message
-        ctx.progress.advance(stage.name, failed=True, message=f"{item} failed")
+        ctx.progress.advance(stage.name, failed=True, message=f"{item} failed",
+                             work=work.get(item, 0.0) if work else 0.0)
 
-    size = max(1, stage.chunk_size(ctx))
-    chunks = [todo[i:i + size] for i in range(0, len(todo), size)]
     if chunks:
         executor.run_chunks(stage, ctx, chunks, on_done, on_fail)
     record.items_failed = len(failures)
@@ -108,6 +127,15 @@ def _run_items(stage: Stage, ctx: StageContext, record: StageRecord, force: bool
         first = next(iter(failures.items()))
         raise StageFailed(stage.name, f"{len(failures)} of {len(items)} items failed; first: {first[0]}: {first[1]}")
     return {item: done[item] for item in items}
+
+
+def _items_intact(stage: Stage, cache: Cache, entry: Entry) -> bool:
+    """True when every item the stage entry lists is in the cache and verifies (damaged ones are quarantined)."""
+    intact = True
+    for name, key in sorted(entry.meta.get("items", {}).items()):
+        if cache.get(key, f"{stage.name} item {name}") is None:
+            intact = False  # go on: every damaged item is reported and quarantined now, not one per run
+    return intact
 
 
 def _cached_record(stage: Stage, record: StageRecord, cached: Entry, progress: Progress) -> None:
@@ -124,12 +152,13 @@ def run_stage(stage: Stage, project, cache: Cache, upstream: dict[str, Entry], p
     """Run (or reuse) one stage; fills and returns ``record`` with ``entry`` set on success.
 
     ``executor`` (an opened :class:`pipeline.executors.Executor`, chosen by the caller) computes the
-    stage's task units, ``jobs`` of them at once on this host. The executor never changes the key or
-    the result.
+    stage's task units, ``jobs`` of them at once on this host (no more than there are chunks to run; a
+    single unit and the combining step run alone, with every usable CPU). The executor never changes the
+    key or the result.
     """
     record = record if record is not None else StageRecord(stage.name)
     record.upstream = dict(upstream)
-    started = time.monotonic()
+    started, cpu_started = time.monotonic(), _cpu_seconds()
     inputs = input_hashes(stage, project)
     record.key = compute_key(stage, project, {name: e.key for name, e in upstream.items()}, inputs)
     ctx = StageContext(project, cache, record.key, upstream, progress, token, jobs, stage, inputs=inputs)
@@ -137,8 +166,8 @@ def run_stage(stage: Stage, project, cache: Cache, upstream: dict[str, Entry], p
         cache.drop(record.key)  # --force replaces the entry instead of keeping the first one written
     try:
         with executor.claim(record.key):  # runs of a study that share this stage compute it once
-            cached = None if force else cache.get(record.key)
-            if cached is not None:
+            cached = None if force else cache.get(record.key, stage.name)
+            if cached is not None and _items_intact(stage, cache, cached):
                 _cached_record(stage, record, cached, progress)
                 return record
             items = stage.items(ctx)
@@ -148,7 +177,11 @@ def run_stage(stage: Stage, project, cache: Cache, upstream: dict[str, Entry], p
             else:
                 item_entries = _run_items(stage, ctx, record, force, items, executor)
             token.check()
-            record.entry = executor.finalize(stage, ctx, item_entries)
+            if cached is not None and sorted(item_entries) == cached.item_names():
+                record.entry = cached  # only items were damaged: recomputed byte-identical, the stage entry stands
+            else:
+                ctx.concurrency = 1  # one unit (or the combining step) runs alone: all usable CPUs are its threads
+                record.entry = executor.finalize(stage, ctx, item_entries)
         record.status = "done"
         if items is None:
             progress.advance(stage.name)
@@ -170,6 +203,7 @@ def run_stage(stage: Stage, project, cache: Cache, upstream: dict[str, Entry], p
         ctx.close()
         executor.release(stage, ctx)
         record.seconds = time.monotonic() - started
+        record.cpu_s = _cpu_seconds() - cpu_started
     return record
 
 

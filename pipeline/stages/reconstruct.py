@@ -37,6 +37,7 @@ CANDIDATE_POINTS = "points.ply"
 DENSE_POINTS = "dense_points.ply"
 MESH = "mesh.ply"
 MESH_STEM = "mesh"
+WATERTIGHT = "mesh_watertight.ply"
 
 MIN_DENSE_POINTS = 500
 
@@ -46,7 +47,7 @@ class ReconstructStage(Stage):
 
     name = "reconstruct"
     title = "Reconstruction"
-    STAGE_VERSION = 9
+    STAGE_VERSION = 10
     depends_on = ("scene", "compose", "compress")
     outputs = {
         SPARSE: "the chosen COLMAP model (cameras.bin, images.bin, points3D.bin), model frame",
@@ -59,6 +60,8 @@ class ReconstructStage(Stage):
         MESH: "the trimmed Poisson mesh, model frame (binary PLY)",
         f"{MESH_STEM}.obj": "the same mesh as OBJ",
         f"{MESH_STEM}.glb": "the same mesh as glTF binary",
+        WATERTIGHT: "the closed surface before trimming (Poisson), model frame: it invents the unseen side, "
+                    "so it is never the scored mesh",
     }
 
     def params(self, model) -> dict:
@@ -67,7 +70,10 @@ class ReconstructStage(Stage):
         backends = {"mappers": [backend_key(MAPPERS.get(n)) for n in cfg.mappers],
                     "dense": None if cfg.dense == "none" else backend_key(DENSE_METHODS.get(cfg.dense)),
                     "mesh": None if cfg.mesh == "none" else backend_key(MESHERS.get(cfg.mesh))}
+        navigation = section_params(model.navigation) if any(MAPPERS.get(n).needs_navigation
+                                                               for n in cfg.mappers) else None
         return {"reconstruction": section_params(model.reconstruction), "backends": backends,
+                "navigation": navigation,
                 "camera": {k: inst[k] for k in ("width", "height", "pixel_pitch", "focal_length")}}
 
     def run(self, ctx: StageContext, folder: Path, items) -> dict:
@@ -89,10 +95,17 @@ class ReconstructStage(Stage):
         cfg, inst = ctx.model.reconstruction, ctx.model.instrument
         intr = Intrinsics.from_instrument(inst)
         scene = frame_arrays(ctx.upstream["scene"])
+        if ctx.model.navigation.enabled:
+            scene = {**scene, "navigation": ctx.model.navigation}  # the knowledge's error model, for its mapper
         say = lambda text: ctx.progress.message(self.name, text)  # noqa: E731
         timings: dict[str, float] = {}
         started = time.monotonic()
+        if cfg.dense != "none" and DENSE_METHODS.get(cfg.dense).unavailable():
+            raise RuntimeError(DENSE_METHODS.get(cfg.dense).unavailable())
         frames = received_frames(ctx.upstream["compress"])
+        if len(frames) < 2:
+            raise ValueError(f"{len(frames)} of {ctx.model.sampling.frames} frames received (the others lost on the "
+                             "link or not sent): a reconstruction needs at least 2")
         images = folder / IMAGES
         crops = work / "crops" if cfg.feature_crop else None
         facts = prepare_images(frames, images, cfg.contrast, cfg.body_mask, crops)
@@ -184,22 +197,28 @@ class ReconstructStage(Stage):
     def _surface(self, ctx: StageContext, folder: Path, work: Path, arrays: dict, images: Path, intr,
                  notes: list[str], timings: dict) -> dict:
         """Dense points and the mesh of the chosen model, falling back step by step."""
+        import numpy as np
+
         from ..reconstruct import surface
 
         cfg = ctx.model.reconstruction
         out = {}
         points, view = arrays["points"], arrays["view_dir"]
         source = "sparse"
+        normals = None
         started = time.monotonic()
         if cfg.dense != "none":
             method = DENSE_METHODS.get(cfg.dense)
             ctx.progress.message(self.name, method.title)
-            dense, dense_view, facts = method.points(arrays, images, intr, cfg, ctx.token, notes)
+            dense, dense_view, facts, *estimated = method.points(arrays, images, intr, cfg, ctx.token, notes)
             out["dense"] = facts
             if len(dense) >= MIN_DENSE_POINTS:
                 points, view, source = dense, dense_view, "dense"
+                if estimated:  # the method's own normals, turned towards the cameras
+                    flip = np.einsum("ij,ij->i", estimated[0], dense_view) < 0
+                    normals = np.where(flip[:, None], -estimated[0], estimated[0])
                 surface.write_scalar_ply(folder / DENSE_POINTS, dense,
-                                         surface.oriented_normals(dense, dense_view))
+                                         normals if estimated else surface.oriented_normals(dense, dense_view))
                 out["dense_points"] = int(len(dense))
             else:
                 notes.append(f"dense stereo gave {len(dense)} points (< {MIN_DENSE_POINTS}): meshing the sparse points.")
@@ -208,12 +227,17 @@ class ReconstructStage(Stage):
         mesher = None if cfg.mesh == "none" else MESHERS.get(cfg.mesh)
         if mesher is not None and len(points) >= mesher.min_points:
             ctx.progress.message(self.name, f"{mesher.title} of the {source} points")
-            mesh = mesher.mesh(points, surface.oriented_normals(points, view), work, cfg)
+            mesh = mesher.mesh(points, normals if normals is not None and source == "dense"
+                               else surface.oriented_normals(points, view), work, cfg)
             if mesh is None:
                 notes.append(f"{mesher.title} produced no surface: points only.")
             else:
                 out["mesh_files"] = surface.export_mesh(mesh, folder, MESH_STEM)
                 out.update(mesh_vertices=int(len(mesh.vertices)), mesh_faces=int(len(mesh.faces)), mesh_from=source)
+            closed = mesher.watertight(work, cfg)
+            if closed is not None:
+                closed.export(folder / WATERTIGHT)
+                out["watertight_faces"] = int(len(closed.faces))
         elif mesher is not None:
             notes.append(f"only {len(points)} points: no mesh.")
         timings["mesh_s"] = time.monotonic() - started
@@ -235,6 +259,7 @@ class ReconstructStage(Stage):
             ["keypoints per frame (mean)", f"{r['keypoints_mean']:.0f}"],
             ["verified pairs", r["verified_pairs"]], ["sparse points", r["points"]],
             ["dense points", r["dense_points"]], ["mesh vertices / faces", f"{r['mesh_vertices']} / {r['mesh_faces']}"],
+            ["watertight surface faces (before trimming; not scored)", r.get("watertight_faces", "–")],
         ])
         body += rep.table(["step", "time [s]"], [[k[:-2], f"{v:.2f}"] for k, v in r["timings_s"].items()], (1,))
         for line in r["diagnoses"] + r["notes"]:
