@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import pytest
 
@@ -23,4 +24,7 @@ def test_manifest_and_report_carry_stage_times_and_shares(quick_copy, tmp_path, 
     assert pixels["seconds"] >= 40 * 0.02 * 0.9 and pixels["share"] == max(s["share"] for s in stages)
     assert all(s["cpu_s"] >= 0 for s in stages) and pixels["cpu_s"] < pixels["seconds"]  # sleeping costs no CPU
     html = (out / "report.html").read_text()
-    assert "share of wall" in html and "CPU [s]" in html and f"{100 * pixels['share']:.1f} %" in html
+    assert "share of wall" in html and "CPU [s]" in html
+    shown = [float(v) for v in re.findall(r"<td class=\"num\">([0-9.]+) %</td>", html)]
+    assert len(shown) == 3 and sum(shown) == pytest.approx(100.0, abs=0.2)
+    assert max(shown) == pytest.approx(100 * pixels["share"], abs=0.06)  # the manifest's share is rounded to 1e-4
