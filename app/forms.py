@@ -17,7 +17,8 @@ from PySide6.QtWidgets import (QCheckBox, QComboBox, QFormLayout, QGroupBox, QHB
 from pipeline.project.schema import SECTIONS, ProjectModel
 
 from .document import DELETE
-from .schema_fields import FieldSpec, convert_quantity, describe_section, format_value, parse_value, split_quantity
+from .schema_fields import (FieldSpec, _unwrap_optional, convert_quantity, describe_section, format_value, parse_value,
+                            split_quantity)
 
 ERROR_STYLE = "color: #c62828;"
 
@@ -136,7 +137,8 @@ class ProjectForms(QTabWidget):
         self.setUsesScrollButtons(True)
         self.editors: dict[str, FieldEditor] = {}
         for section in SECTIONS:
-            model = ProjectModel.model_fields[section].annotation
+            # Optional sections ([orbit], [encounter]: fly-by scenes only) have their model inside the Optional
+            model = _unwrap_optional(ProjectModel.model_fields[section].annotation)[0]
             page = QWidget()
             form = QFormLayout(page)
             form.setFieldGrowthPolicy(QFormLayout.AllNonFixedFieldsGrow)

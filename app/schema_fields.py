@@ -115,10 +115,12 @@ def describe_section(model: type[BaseModel], prefix: str) -> list[FieldSpec]:
     Parameters
     ----------
     model : type
-        A :class:`pipeline.project.schema.Section` subclass.
+        A :class:`pipeline.project.schema.Section` subclass (or ``Optional[...]`` of one).
     prefix : str
         Dotted path of the section (e.g. ``"compression"``).
     """
+    if not isinstance(model, type):  # an Optional section ([orbit], [encounter]: fly-by scenes only)
+        model = _unwrap_optional(model)[0]
     specs = []
     for name, info in model.model_fields.items():
         path = f"{prefix}.{name}"
