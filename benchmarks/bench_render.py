@@ -99,7 +99,7 @@ def errors(image: np.ndarray, ref: np.ndarray, spp: int, ref_spp: int, e_per_rad
     noise = raw * np.sqrt((1.0 / spp) / (1.0 / spp + 1.0 / ref_spp))  # the reference's own noise removed
     shot = 1.0 / np.sqrt(np.maximum(r[..., 0] * e_per_radiance, 1e-30))  # relative shot noise per pixel
     ratio = float(np.sqrt(np.mean((rel[full] / shot[full]) ** 2))) * noise / raw if full.any() and raw > 0 else float("nan")
-    return {"rms_rel_raw": raw, "rms_rel_noise": noise,
+    return {"rms_rel_raw": raw, "rms_rel_noise": noise, "reference_limited": 4 * spp > ref_spp,
             "p95_rel_raw": float(np.quantile(np.abs(rel[full]), 0.95)) if full.any() else float("nan"),
             "rms_rel_partial": float(np.sqrt(np.mean(rel[partial] ** 2))) if partial.any() else float("nan"),
             "pixels_full": int(full.sum()), "pixels_partial": int(partial.sum()),
@@ -131,6 +131,20 @@ def bench_size(tmp: Path, width: int, height: int, ref_spp: int, quick: bool = F
     return rows
 
 
+def bench_chunks(tmp: Path, width: int, height: int, frames: int = 8) -> dict:
+    """The fixed cost per worker (start-up, mesh, BVH): ``frames`` frames at 1 spp by one-frame workers
+    and by one worker, CPU seconds of the render stage; (CPU_1 - CPU_all) / (frames - 1) per worker."""
+    out = {}
+    for chunk in (1, frames):
+        path = _project(tmp, width, height, **{"render.samples": 1, "sampling.frames": frames,
+                                               "render.chunk_size": chunk, "render.noise_check": False})
+        run = _render(path, tmp / f"cache-chunks-{chunk}")
+        out[chunk] = {"stage_wall_s": run["stage_s"], "stage_cpu_s": run["cpu_s"], "s_frame": run["s_frame"]}
+    fixed = (out[1]["stage_cpu_s"] - out[frames]["stage_cpu_s"]) / (frames - 1)
+    return {"size": f"{width}x{height}", "frames": frames, "one_frame_workers": out[1], "one_worker": out[frames],
+            "fixed_cpu_s_per_worker": fixed}
+
+
 def plot(rows: list[dict], path: Path) -> None:
     import matplotlib
 
@@ -159,9 +173,26 @@ def main() -> int:
     parser.add_argument("--out", default=str(ROOT / "build" / "bench" / "render.json"))
     parser.add_argument("--quick", action="store_true", help="1, 4 and auto spp only (a check of the script)")
     parser.add_argument("--size", default="640x512", help="the small size (WxH, same field of view)")
+    parser.add_argument("--chunks", action="store_true",
+                        help="only the fixed cost per worker: 8 frames at 1 spp, one-frame workers vs one worker "
+                             "(at --size; the truth mesh is the one of that pixel scale)")
     args = parser.parse_args()
     width, height = (int(v) for v in args.size.lower().split("x"))
     tmp = Path(tempfile.mkdtemp(prefix="sispo-bench-"))
+    if args.chunks:
+        try:
+            res = bench_chunks(tmp, width, height)
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+        for chunk, key in ((1, "one_frame_workers"), (res["frames"], "one_worker")):
+            r = res[key]
+            print(f"{res['size']} {res['frames']} frames, chunk {chunk}: stage {r['stage_wall_s']:.1f} s wall, "
+                  f"{r['stage_cpu_s']:.1f} s CPU ({r['s_frame']:.2f} s/frame rendering)")
+        print(f"fixed cost per worker: {res['fixed_cpu_s_per_worker']:.1f} CPU-s")
+        out = Path(args.out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(res, indent=1))
+        return 0
     try:
         rows = [] if args.only_full else bench_size(tmp, width, height, args.ref_spp, args.quick)
         if args.full or args.only_full:
@@ -180,14 +211,16 @@ def main() -> int:
     head = ["size", "config", "spp", "s/frame", "stage wall s", "stage CPU s", "noise (RMS)", "raw vs ref",
             "p95 raw", "partial px", "render/shot"]
     table_rows = [[r["size"], r["config"], r["spp"], f"{r['seconds_per_frame']:.2f}", f"{r['stage_wall_s']:.1f}",
-                   f"{r['stage_cpu_s']:.1f}", pct(r, "rms_rel_noise"), pct(r, "rms_rel_raw"), pct(r, "p95_rel_raw"),
+                   f"{r['stage_cpu_s']:.1f}", pct(r, "rms_rel_noise") + (" *" if r.get("reference_limited") else ""),
+                   pct(r, "rms_rel_raw"), pct(r, "p95_rel_raw"),
                    pct(r, "rms_rel_partial"), num(r, "render_to_shot", ".2f")] for r in rows]
     widths = [max(len(str(x)) for x in col) for col in zip(head, *table_rows)]
     for line in [head] + table_rows:
         print("  ".join(str(x).rjust(w) if i > 1 else str(x).ljust(w) for i, (x, w) in enumerate(zip(line, widths))))
     print("noise: per-pixel relative error over fully covered lit pixels against an independent-seed reference, "
           "its noise removed; partial px: silhouette pixels apart; render/shot: against the shot noise at the "
-          "project's exposure; CPU: the render stage's process and its workers")
+          "project's exposure; CPU: the render stage's process and its workers; *: fewer than 4x the samples in the "
+          "reference, the figure is mostly the reference's noise (raise --ref-spp)")
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps({"rows": rows, "ref_seed": REF_SEED, "method": "independent seed, per pixel"}, indent=1))

@@ -30,6 +30,7 @@ SISPO Studio: mission analysis for spacecraft fly-bys of small bodies.
                                      convert a SISPO 0.1.0 definition.json
   sispo cache gc [--cache DIR]       delete cache entries no project run uses
   sispo cache info [--cache DIR]     show cache location and size
+  sispo cache verify [--repair]      check every cache entry's checksums (--repair quarantines damaged ones)
   sispo examples [DIR]               copy the example projects into DIR (default ./sispo-examples)
 """
 
@@ -77,16 +78,22 @@ def _sub_parser(command: str) -> argparse.ArgumentParser:
     if command == "validate":
         parser.add_argument("project")
     elif command == "import-sispo":
-        parser.add_argument("definition", help="SISPO 0.1.0 definition.json")
+        parser.add_argument("definition", help="SISPO 0.1.0 or 0.2.0 definition.json")
         parser.add_argument("-o", "--output", required=True, help="project file to write")
+        parser.add_argument("--from-version", choices=["0.1.0", "0.2.0"],
+                            help="the SISPO version the file was written for (default: detected from its keys)")
+        parser.add_argument("--as-intended", action="store_true",
+                            help="read the file's evident intent instead of what SISPO's code simulated")
         parser.add_argument("--overwrite", action="store_true", help="replace an existing output file")
     elif command == "examples":
         parser.add_argument("folder", nargs="?", default="sispo-examples", help="where to copy them")
         parser.add_argument("--overwrite", action="store_true", help="replace example files already there")
     elif command == "cache":
-        parser.add_argument("action", choices=["gc", "info"])
+        parser.add_argument("action", choices=["gc", "info", "verify"])
         parser.add_argument("--cache", metavar="DIR")
-        parser.add_argument("--dry-run", action="store_true")
+        parser.add_argument("--dry-run", action="store_true", help="gc: only say what would be removed")
+        parser.add_argument("--repair", action="store_true",
+                            help="verify: move damaged entries to quarantine/ (the next run recomputes them)")
     return parser
 
 
@@ -149,6 +156,10 @@ def cmd_batch(args, argv: list[str]) -> int:
     except KeyboardInterrupt:
         print("sispo: aborted", file=sys.stderr)
         return EXIT_CANCELLED
+    except OSError as exc:  # disk full or a folder gone mid-run: one line, never a traceback
+        where = f" ({exc.filename})" if getattr(exc, "filename", None) else ""
+        print(f"sispo: error: {exc.strerror or exc}{where}", file=sys.stderr)
+        return EXIT_STAGE_FAILED
     for run in outcome.runs:
         line = f"{run.run.run_id}: {run.status}"
         line += "".join(f"  {r.name} {'cached' if r.cache_hit else r.status} {r.seconds:.2f}s" for r in run.records)
@@ -181,8 +192,12 @@ def cmd_validate(args) -> int:
         return EXIT_INVALID
     m = project.model
     print(f"{Path(args.project).name}: valid (schema {m.schema_version}), {len(runs)} run(s)")
-    print(f"  encounter: {m.encounter.distance:.6g} m at {m.encounter.speed:.6g} m/s, {m.encounter.date.text}")
-    print(f"  sampling: {m.sampling.frames} frames over {m.sampling.duration:.6g} s ({m.sampling.mode})")
+    if m.scene.kind == "flyby":
+        print(f"  encounter: {m.encounter.distance:.6g} m at {m.encounter.speed:.6g} m/s, {m.encounter.date.text}")
+        print(f"  sampling: {m.sampling.frames} frames over {m.sampling.duration:.6g} s ({m.sampling.mode})")
+    else:
+        print(f"  scene: {m.sampling.frames} frames from given states ({m.scene.kind}), "
+              f"first at {m.scene.states[0].epoch.text}")
     print(f"  instrument: {m.instrument.width}x{m.instrument.height} px, f = {m.instrument.focal_length:.6g} m")
     print(f"  results: {project.output_dir}")
     for note in project.migrations:
@@ -191,7 +206,7 @@ def cmd_validate(args) -> int:
 
 
 def cmd_import(args) -> int:
-    """Convert a SISPO 0.1.0 definition.json."""
+    """Convert a SISPO 0.1.0 / 0.2.0 definition.json (every problem of the file on one line)."""
     from .project import ProjectError
     from .project.legacy import LegacyError, import_definition
 
@@ -201,7 +216,8 @@ def cmd_import(args) -> int:
               file=sys.stderr)
         return EXIT_INVALID
     try:
-        project, warnings = import_definition(args.definition, out)
+        project, warnings = import_definition(args.definition, out, version=args.from_version,
+                                              as_intended=args.as_intended)
     except (LegacyError, ProjectError) as exc:
         print(f"sispo: cannot import: {exc}", file=sys.stderr)
         return EXIT_INVALID
@@ -216,13 +232,36 @@ def cmd_cache(args) -> int:
     """Cache maintenance."""
     from .cache import Cache
 
-    cache = Cache(args.cache)
+    try:
+        cache = Cache(args.cache)
+    except OSError as exc:  # a file where the folder should be, or no permission: one line
+        print(f"sispo: error: cache folder {args.cache or 'default'}: {exc.strerror or exc}", file=sys.stderr)
+        return EXIT_INVALID
     if args.action == "info":
         keys = cache.keys()
         size = sum(f.stat().st_size for f in cache.objects.rglob("*") if f.is_file())
         print(f"cache: {cache.root}\nentries: {len(keys)}\nsize: {size / 1e6:.1f} MB")
         return EXIT_OK
+    if args.action == "verify":
+        checked = len(list(cache.objects.glob("*/*")))
+        bad = cache.verify(repair=args.repair)
+        for key, label, reason in bad:
+            print(f"damaged: {label}: {reason}")
+        damaged = len({key for key, _, _ in bad})
+        if bad and args.repair:
+            print(f"{checked} entries checked, {damaged} damaged: quarantined (the next run recomputes them)")
+            return EXIT_OK
+        print(f"{checked} entries checked, {damaged} damaged")
+        if bad:
+            print("sispo: cache has damaged entries; run `sispo cache verify --repair` (or just run: damaged "
+                  "entries are recomputed on use)", file=sys.stderr)
+            return EXIT_STAGE_FAILED
+        return EXIT_OK
     stats = cache.gc(dry_run=args.dry_run)
+    if stats.get("busy"):
+        print(f"sispo: cache {cache.root} is in use by a running batch or GUI run; nothing removed (run gc when it "
+              "ends)", file=sys.stderr)
+        return EXIT_STAGE_FAILED
     verb = "would remove" if args.dry_run else "removed"
     print(f"{verb} {stats['removed']} entries ({stats['bytes_freed'] / 1e6:.1f} MB), kept {stats['kept']}")
     return EXIT_OK

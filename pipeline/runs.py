@@ -109,6 +109,7 @@ def drive(runs: list[StudyRun], graph: Graph, cache: Cache, *, executor, token: 
         cancel are left out).
     """
     check_stages(graph, stages)
+    cache.begin_run()  # every entry this run uses is verified on its first use, once
     width = min(len(runs), executor.parallel_runs)
 
     def _one(run: StudyRun) -> RunResult | None:
@@ -124,17 +125,21 @@ def drive(runs: list[StudyRun], graph: Graph, cache: Cache, *, executor, token: 
             on_done(result)
         return result
 
-    if width <= 1:
-        results = [_one(run) for run in runs]
-    else:
-        with ThreadPoolExecutor(max_workers=width, thread_name_prefix="sispo-run") as pool:
-            results = list(pool.map(_one, runs))
+    with cache.in_use():  # cache gc removes nothing while this is held
+        if width <= 1:
+            results = [_one(run) for run in runs]
+        else:
+            with ThreadPoolExecutor(max_workers=width, thread_name_prefix="sispo-run") as pool:
+                results = list(pool.map(_one, runs))
     return [r for r in results if r is not None]
 
 
 def run_sections(graph: Graph, result: RunResult, cache: Cache, progress: Progress,
-                 token: CancelToken) -> list[tuple[str, str]]:
-    """Each finished stage's report sections for one run (a broken figure becomes a note, not a lost run)."""
+                 token: CancelToken, hook: str = "report") -> list[tuple[str, str]]:
+    """Each finished stage's report sections for one run (a broken figure becomes a note, not a lost run).
+
+    ``hook`` is ``"report"`` (the stage's own sections) or ``"headline"`` (those that open the report).
+    """
     sections = []
     with REPORT_LOCK:
         for record in result.records:
@@ -142,8 +147,8 @@ def run_sections(graph: Graph, result: RunResult, cache: Cache, progress: Progre
                 continue
             stage = graph.stages[record.name]
             try:
-                sections.extend(stage.report(report_context(stage, result.run.project, cache, record, progress,
-                                                            token), record.entry))
+                sections.extend(getattr(stage, hook)(report_context(stage, result.run.project, cache, record,
+                                                                    progress, token), record.entry))
             except Exception as exc:
                 log.warning("report section of %s failed: %s", record.name, exc)
                 sections.append((stage.title, f"<p class='failed'>report section failed: {rep.escape(exc)}</p>"))

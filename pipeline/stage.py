@@ -246,6 +246,11 @@ class Stage:
         """Report sections ``(heading, html)`` for this stage's result (``ctx.upstream`` is filled)."""
         return []
 
+    def headline(self, ctx: StageContext, entry: Entry) -> list[tuple[str, str]]:
+        """Sections that open the run's report, before the project table: the numbers a reader must see
+        first (the evaluation's mission / shape / bound scores). None by default."""
+        return []
+
     def summary(self, entry: Entry) -> dict:
         """Numbers for ``summary.json``."""
         result = entry.result
@@ -301,4 +306,4 @@ def commit_stage(stage: Stage, ctx: StageContext, item_entries: dict[str, Entry]
         check_outputs(stage, writer.folder, stage.outputs, "stage")
         writer.items = {item: e.key for item, e in item_entries.items()}
         writer.refs = dict(ctx.refs)  # sub-results the stage cached on its own stay referenced for gc
-    return ctx.cache.get(ctx.key)
+    return ctx.cache.committed(ctx.key)  # done only with a readable entry

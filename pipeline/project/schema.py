@@ -62,7 +62,8 @@ class Body(Section):
     shape: str = Field("procedural", description="'procedural', 'file', or a shipped model name.")
     shape_file: Optional[str] = Field(None, description="Mesh file (OBJ/PLY/STL/glTF) when shape = 'file'.")
     shape_unit: Literal["m", "km"] = Field("km", description="Length unit of the vertices in shape_file.")
-    diameter: Length = Field(..., description="Volume-equivalent diameter [m].")
+    diameter: quantity("length", gt=0.0, sane=(0.1, 1e7, "a small body from a 10 cm boulder to a 10 000 km world")) = Field(
+        ..., description="Volume-equivalent diameter [m].")
     axis_ratios: tuple[number(gt=0, le=1), number(gt=0, le=1)] = Field(
         (0.9, 0.75), description="b/a and c/a of the procedural shape."
     )
@@ -82,8 +83,10 @@ class Body(Section):
     pole_ra: Angle = Field("0 deg", description="Right ascension of the spin pole, ICRF [rad].")
     pole_dec: Latitude = Field("90 deg", description="Declination of the spin pole, ICRF [rad].")
     prime_meridian: Angle = Field("0 deg", description="Prime-meridian angle W0 at rotation_epoch [rad].")
-    rotation_period: Duration = Field("2.26 h", description="Sidereal rotation period [s].")
-    rotation_epoch: Optional[EpochField] = Field(None, description="Epoch of W0; default: encounter date.")
+    rotation_period: quantity("time", nonzero=True) = Field(
+        "2.26 h", description="Sidereal rotation period [s]; negative: retrograde (W decreases, as IAU W-rates may).")
+    rotation_epoch: Optional[EpochField] = Field(
+        None, description="Epoch of W0; default: encounter date (scene.epoch for explicit-state scenes).")
 
     @model_validator(mode="after")
     def _shape_source(self) -> "Body":
@@ -102,7 +105,9 @@ class Orbit(Section):
 
     frame: Literal["ecliptic_j2000", "icrf"] = "ecliptic_j2000"
     epoch: EpochField = Field(..., description="Epoch of the elements (with time scale).")
-    a: quantity("length", nonzero=True) = Field(..., description="Semi-major axis [m]; negative for e > 1.")
+    a: quantity("length", nonzero=True, sane=(1e7, 1e16, "a heliocentric orbit between 10 000 km and about "
+                                                        "67 000 au")) = Field(
+        ..., description="Semi-major axis [m]; negative for e > 1.")
     e: number(ge=0, le=1e3) = Field(..., description="Eccentricity.")
     i: Inclination = Field(..., description="Inclination [rad].")
     omega: Angle = Field(..., description="Argument of periapsis [rad].")
@@ -118,6 +123,10 @@ class Orbit(Section):
             raise ValueError(f"orbit.a = {self.a:g} m: expected a < 0 for a hyperbola (e > 1), a = -q/(e-1)")
         if self.e == 1:
             raise ValueError("orbit.e = 1: a parabola has no semi-major axis; use e = 1 +/- 1e-9")
+        perihelion = abs(self.a * (1.0 - self.e))
+        if perihelion < 1e7:
+            raise ValueError(f"orbit.a = {self.a:g} m with e = {self.e:g}: perihelion {perihelion:g} m is inside "
+                             "10 000 km of the central body's centre (not an orbit the ephemeris can follow)")
         return self
 
 
@@ -125,8 +134,11 @@ class Encounter(Section):
     """The spacecraft's fly-by relative to the body."""
 
     date: EpochField = Field(..., description="Closest-approach date (with time scale).")
-    distance: Length = Field(..., description="Closest-approach distance from the body centre [m].")
-    speed: Speed = Field(..., description="Relative speed [m/s].")
+    distance: quantity("length", gt=0.0, sane=(1e-3, 1e12, "a closest approach within 1e9 km (6.7 au) of the body")) = Field(
+        ..., description="Closest-approach distance from the body centre [m].")
+    speed: quantity("speed", gt=0.0, sane=(1e-3, 1e6, "a relative speed from 1 mm/s to 1000 km/s (fly-bys are "
+                                                        "below 100 km/s)")) = Field(
+        ..., description="Relative speed [m/s].")
     approach: Literal["body_velocity", "vector", "radec"] = "body_velocity"
     approach_vector: Optional[tuple[float, float, float]] = None
     approach_ra: Optional[Angle] = None
@@ -148,17 +160,100 @@ class Encounter(Section):
 class Sampling(Section):
     """Frame times around closest approach."""
 
-    duration: Duration = Field(..., description="Total time span, centred on closest approach [s].")
+    duration: quantity("time", gt=0.0, sane=(1e-6, 3.2e8, "a frame sequence from 1 us to about 10 years")) = Field(
+        ..., description="Total time span, centred on closest approach [s].")
     frames: integer(ge=1, le=100_000) = Field(..., description="Number of frames.")
     mode: Literal["linear", "sinh", "list"] = "linear"
     slowmotion_factor: number(gt=0, le=1e6) = Field(10.0, description="Time compression near CA for mode 'sinh'.")
     times: Optional[list[quantity("time")]] = Field(None, description="Explicit times from CA for mode 'list' [s].")
-    exposure: Duration = Field("1 ms", description="Exposure time per frame [s].")
+    exposure: quantity("time", gt=0.0, sane=(1e-9, 1e5, "an exposure from 1 ns to about a day")) = Field(
+        "1 ms", description="Exposure time per frame [s].")
 
     @model_validator(mode="after")
     def _times_for_list(self) -> "Sampling":
         if self.mode == "list" and (not self.times or len(self.times) != self.frames):
             raise ValueError("sampling.times: expected a list of 'frames' times when mode = 'list'")
+        return self
+
+
+Position = quantity("length")
+Velocity = quantity("speed")
+Vec3Number = tuple[number(), number(), number()]
+
+
+class StateFrame(Section):
+    """One frame given by states (``scene.kind = 'states'``): heliocentric ICRF, each value with its unit.
+
+    The camera attitude is one of ``camera_matrix``, ``camera_quaternion`` or ``camera_angle_axis`` (their
+    meaning is set by ``scene.attitude`` and ``scene.camera_axes``); none: the boresight is on the body centre
+    and +x along the relative velocity, as in a fly-by. The body's attitude is its rotation model (``[body]``
+    pole, W0 at rotation_epoch, period) unless the frame gives ``body_pole_ra``/``_dec``/``_prime_meridian``.
+    """
+
+    epoch: EpochField = Field(..., description="Epoch of the frame (mid-exposure, with time scale).")
+    sc_position: tuple[Position, Position, Position] = Field(..., description="Spacecraft position [m].")
+    body_position: tuple[Position, Position, Position] = Field(..., description="Body centre position [m].")
+    sc_velocity: tuple[Velocity, Velocity, Velocity] = Field(
+        ("0 m/s", "0 m/s", "0 m/s"), description="Spacecraft velocity [m/s] (trajectory export, roll hint).")
+    body_velocity: tuple[Velocity, Velocity, Velocity] = Field(
+        ("0 m/s", "0 m/s", "0 m/s"), description="Body velocity [m/s].")
+    camera_matrix: Optional[tuple[Vec3Number, Vec3Number, Vec3Number]] = Field(
+        None, description="3x3 rotation matrix, rows (see scene.attitude).")
+    camera_quaternion: Optional[tuple[number(), number(), number(), number()]] = Field(
+        None, description="Unit quaternion [w, x, y, z], scalar first, of the same rotation as camera_matrix.")
+    camera_angle_axis: Optional[tuple[Angle, number(), number(), number()]] = Field(
+        None, description="[angle, x, y, z]: the rotation by angle about the axis (right-handed).")
+    body_pole_ra: Optional[Angle] = Field(None, description="Body pole right ascension at this epoch [rad].")
+    body_pole_dec: Optional[Latitude] = Field(None, description="Body pole declination at this epoch [rad].")
+    body_prime_meridian: Optional[Angle] = Field(None, description="Body prime-meridian angle W at this epoch [rad].")
+
+    @model_validator(mode="after")
+    def _one_attitude(self) -> "StateFrame":
+        given = [n for n in ("camera_matrix", "camera_quaternion", "camera_angle_axis") if getattr(self, n) is not None]
+        if len(given) > 1:
+            raise ValueError(f"scene.states: give one camera attitude, not {' and '.join(given)}")
+        body = [getattr(self, n) is None for n in ("body_pole_ra", "body_pole_dec", "body_prime_meridian")]
+        if any(body) and not all(body):
+            raise ValueError("scene.states: body_pole_ra, body_pole_dec and body_prime_meridian go together")
+        from ..scene.attitude import AttitudeError, check_rotation, matrix_from_angle_axis, unit_quaternion
+
+        try:  # a matrix that is no rotation, a far-off quaternion norm, a zero axis: refused here, not in a run
+            if self.camera_matrix is not None:
+                check_rotation(self.camera_matrix, "camera_matrix")
+            if self.camera_quaternion is not None:
+                unit_quaternion(self.camera_quaternion, "camera_quaternion")
+            if self.camera_angle_axis is not None:
+                matrix_from_angle_axis(self.camera_angle_axis[0], self.camera_angle_axis[1:])
+        except AttitudeError as exc:
+            raise ValueError(str(exc)) from None
+        return self
+
+
+class Scene(Section):
+    """How the geometry is given: a B-plane fly-by from [orbit] + [encounter], or explicit states."""
+
+    kind: Literal["flyby", "states"] = Field(
+        "flyby", description="'flyby': [orbit] + [encounter] + [sampling]; 'states': the frames of scene.states.")
+    epoch: Optional[EpochField] = Field(
+        None, description="Reference epoch (t = 0) of an explicit-state scene; default: the first state's epoch.")
+    attitude: Literal["icrf_to_camera", "camera_to_icrf"] = Field(
+        "icrf_to_camera", description="What the camera rotation maps: 'icrf_to_camera': v_cam = R v_icrf (Orekit's "
+        "attitude, SPICE's C-matrix); 'camera_to_icrf': v_icrf = R v_cam (the camera axes' directions in ICRF).")
+    camera_axes: Literal["opencv", "blender", "sispo"] = Field(
+        "opencv", description="Camera axes the attitude refers to: 'opencv' +z boresight, +x right, +y down; "
+        "'blender' -z boresight, +y up, +x right (Blender, OpenGL); 'sispo' +x boresight, +z up (SISPO 0.2.0).")
+    states: list[StateFrame] = Field(default_factory=list, description="The frames of a 'states' scene, in time order.")
+
+    @model_validator(mode="after")
+    def _states_given(self) -> "Scene":
+        if self.kind == "states":
+            if not self.states:
+                raise ValueError("scene.states: at least one [[scene.states]] table is needed when kind = 'states'")
+            for k in range(1, len(self.states)):
+                if self.states[k].epoch.seconds_since(self.states[k - 1].epoch) < 0:
+                    raise ValueError(f"scene.states[{k}].epoch: states must be in time order")
+        elif self.states:
+            raise ValueError(f"scene.states: given, but scene.kind = {self.kind!r} (set kind = 'states')")
         return self
 
 
@@ -177,10 +272,14 @@ class Instrument(Section):
 
     width: integer(ge=1, le=16384) = Field(..., description="Image width [px].")
     height: integer(ge=1, le=16384) = Field(..., description="Image height [px].")
-    pixel_pitch: Length = Field(..., description="Pixel pitch [m].")
-    focal_length: Length = Field(..., description="Focal length [m].")
-    aperture: Length = Field(..., description="Aperture diameter [m].")
-    wavelength: Length = Field("550 nm", description="Central wavelength [m].")
+    pixel_pitch: quantity("length", gt=0.0, sane=(1e-7, 1e-2, "a detector pixel from 0.1 um to 1 cm")) = Field(
+        ..., description="Pixel pitch [m].")
+    focal_length: quantity("length", gt=0.0, sane=(1e-4, 100.0, "a camera focal length from 0.1 mm to 100 m")) = Field(
+        ..., description="Focal length [m].")
+    aperture: quantity("length", gt=0.0, sane=(1e-4, 100.0, "an aperture from 0.1 mm to 100 m")) = Field(
+        ..., description="Aperture diameter [m].")
+    wavelength: quantity("length", gt=0.0, sane=(1e-8, 1e-3, "a wavelength from 10 nm (UV) to 1 mm")) = Field(
+        "550 nm", description="Central wavelength [m].")
     quantum_efficiency: number(gt=0, le=1) = 0.25
     bit_depth: integer(ge=1, le=16) = 8
 
@@ -200,8 +299,10 @@ class Render(Section):
     crop_margin: integer(ge=0, le=4096) = Field(
         16, description="Render window: margin around the body's projected box [px] (pixels outside stay black).")
     seed: integer(ge=0) = 0
-    chunk_size: integer(ge=1, le=10_000) = Field(8, description="Frames per render worker.",
-                                                json_schema_extra={"affects_output": False})
+    chunk_size: Union[Literal["auto"], integer(ge=1, le=10_000)] = Field(
+        "auto", description="Frames per render worker; 'auto': the frames split evenly over the jobs, one worker "
+                            "(start-up, mesh, BVH) per job for the whole run.",
+        json_schema_extra={"affects_output": False})
     frame_timeout: Union[Literal["auto"], quantity("time", gt=0)] = Field(
         "auto", description="A worker silent this long per frame is killed; 'auto': 4x the frame's expected time "
                             "(pixels x samples x measured rate), at least 120 s.",
@@ -313,7 +414,8 @@ class Reconstruction(Section):
     pose_angle_error: quantity("angle", ge=0.0) = Field(
         "0 deg", description="'known_poses': sigma of the attitude error (per axis) added to the simulated poses.")
     dense: backend_name(DENSE_METHODS, ("none",)) = Field(
-        "sgbm", description="Dense method (pipeline/reconstruct/dense_methods/): 'patchmatch': multi-view "
+        "sgbm", description="Dense method (pipeline/reconstruct/dense_methods/): 'auto': PatchMatch when its "
+                            "measured cost fits dense_budget, else SGBM; 'patchmatch': multi-view "
                             "PatchMatch stereo (CPU, numba); 'sgbm': OpenCV semi-global matching on rectified "
                             "pairs (CPU, fast); 'colmap': COLMAP PatchMatch, needs a CUDA build (refused "
                             "without); 'none'.")
@@ -322,6 +424,9 @@ class Reconstruction(Section):
     dense_levels: list[integer(ge=0, le=4)] = Field(
         [0], min_length=1, description="Pyramid levels SGBM runs at (0: full resolution, 1: half, 2: quarter); "
                                        "the points of every level are fused.")
+    dense_budget: Duration = Field(
+        "600 s", description="dense = 'auto': PatchMatch when its time, measured on one view and extrapolated, "
+                             "fits this; SGBM otherwise.")
     mvs_sources: integer(ge=1, le=16) = Field(4, description="PatchMatch: source views per reference view.")
     mvs_iterations: integer(ge=1, le=10) = Field(3, description="PatchMatch: propagation + refinement iterations.")
     mvs_level: integer(ge=0, le=4) = Field(
@@ -372,7 +477,7 @@ class Evaluation(Section):
     tolerance: number(gt=0, le=1) = Field(0.01, description="Distance threshold tau as a fraction of the body radius.")
     sample_points: integer(ge=100, le=100_000_000) = Field(
         200_000, description="Area-uniform samples on the truth (and on the reconstructed mesh).")
-    icp: bool = Field(True, description="Refine the camera-based alignment by ICP on the surface.")
+    icp: bool = Field(True, description="Compute the shape score: a rigid (never scaled) ICP fit of each model to the truth.")
     visibility_raster: integer(ge=32, le=4096) = Field(
         256, description="Raster size of the occlusion and shadow tests (pixels across the body).")
     seed: integer(ge=0) = 0
@@ -382,7 +487,8 @@ class Output(Section):
     """Where results go; does not affect results themselves."""
 
     dir: str = cosmetic("results", "Results folder, relative to the project file.")
-    allow_outside: bool = cosmetic(False, "Allow 'dir' outside the project folder.")
+    allow_outside: bool = cosmetic(False, "Allow 'dir', and input files (body.shape_file, sensor.psf_kernel_file), "
+                                          "outside the project folder.")
     previews: bool = Field(True, description="Write 8-bit preview images beside the science frames.")
     infobox: bool = Field(False, description="Print date and distance on previews (never on science frames).")
     report: bool = cosmetic(True, "Write report.html.")
@@ -401,8 +507,9 @@ class ProjectModel(Section):
     schema_version: int
     project: ProjectInfo = ProjectInfo()
     body: Body
-    orbit: Orbit
-    encounter: Encounter
+    scene: Scene = Scene()
+    orbit: Optional[Orbit] = None
+    encounter: Optional[Encounter] = None
     sampling: Sampling
     instrument: Instrument
     pointing: Pointing = Pointing()
@@ -417,6 +524,14 @@ class ProjectModel(Section):
     study: Study = Study()
 
 
+    @model_validator(mode="after")
+    def _approach_outside_body(self) -> "ProjectModel":
+        radius = self.body.diameter / 2.0  # volume-equivalent: every shape reaches at least this far somewhere
+        if self.encounter is not None and self.encounter.distance <= radius:
+            raise ValueError(f"encounter.distance = {self.encounter.distance:g} m: the closest approach is inside the "
+                             f"body (volume-equivalent radius {radius:g} m); expected a distance above the radius")
+        return self
+
     @model_validator(mode="before")
     @classmethod
     def _navigation_table_enables(cls, data: Any) -> Any:
@@ -430,6 +545,28 @@ class ProjectModel(Section):
         if isinstance(nav, dict) and nav.get("enabled") is True and isinstance(recon, dict) and "mappers" not in recon:
             data = {**data, "reconstruction": {**recon, "mappers": list(NAVIGATION_MAPPERS)}}
         return data
+
+    @model_validator(mode="before")
+    @classmethod
+    def _states_sampling(cls, data: Any) -> Any:
+        # an explicit-state scene has one frame per state: [sampling] then only sets the exposure
+        if isinstance(data, dict) and isinstance(data.get("scene"), dict) and data["scene"].get("kind") == "states":
+            states = data["scene"].get("states")
+            sampling = data.get("sampling", {})
+            if isinstance(states, list) and isinstance(sampling, dict):
+                data = {**data, "sampling": {"duration": "1 s", "frames": max(1, len(states)), **sampling}}
+        return data
+
+    @model_validator(mode="after")
+    def _scene_sections(self) -> "ProjectModel":
+        if self.scene.kind == "flyby":
+            for name in ("orbit", "encounter"):
+                if getattr(self, name) is None:
+                    raise ValueError(f"{name}: required field is missing (a fly-by scene needs [orbit] and [encounter])")
+        elif self.sampling.frames != len(self.scene.states):
+            raise ValueError(f"sampling.frames = {self.sampling.frames}: an explicit-state scene has one frame per "
+                             f"state ({len(self.scene.states)})")
+        return self
 
     @model_validator(mode="after")
     def _navigation_mappers_need_knowledge(self) -> "ProjectModel":
