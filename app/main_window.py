@@ -224,7 +224,8 @@ class MainWindow(FileActions, QMainWindow):
         m = document.project.model
         scene = (f"closest approach {m.encounter.distance / 1e3:.6g} km at {m.encounter.speed / 1e3:.6g} km/s, "
                  f"{m.sampling.frames} frames over {m.sampling.duration:g} s"
-                 if m.scene.kind == "flyby" else f"{m.sampling.frames} frames from given states")
+                 if m.scene.kind == "flyby" else f"{m.sampling.frames} frames from "
+                 + ("given states" if m.scene.kind == "states" else "CCSDS OEM/AEM files"))
         self.notify(f"<b>{m.project.name}</b> ({document.path.name if document.path else 'unsaved'}, schema "
                     f"{m.schema_version}): {scene}, {m.instrument.width}×{m.instrument.height} px")
 
@@ -297,7 +298,7 @@ class MainWindow(FileActions, QMainWindow):
             from pipeline.scene.compute import build_scene
             from pipeline.scene.shapes import build_truth
 
-            table = build_scene(project.model)
+            table = build_scene(project.model, project.directory)
             truth = build_truth(project.model.body, project.directory, float(table.arrays["gsd_m"].min()))
             payload = (project, table.arrays, truth)
         except Exception as exc:  # shown in the preview pane, never a crash

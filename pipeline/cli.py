@@ -195,9 +195,11 @@ def cmd_validate(args) -> int:
     if m.scene.kind == "flyby":
         print(f"  encounter: {m.encounter.distance:.6g} m at {m.encounter.speed:.6g} m/s, {m.encounter.date.text}")
         print(f"  sampling: {m.sampling.frames} frames over {m.sampling.duration:.6g} s ({m.sampling.mode})")
+    elif m.scene.kind == "states":
+        print(f"  scene: {m.sampling.frames} frames from given states, first at {m.scene.states[0].epoch.text}")
     else:
-        print(f"  scene: {m.sampling.frames} frames from given states ({m.scene.kind}), "
-              f"first at {m.scene.states[0].epoch.text}")
+        print(f"  scene: {m.sampling.frames} frames over {m.sampling.duration:.6g} s around {m.scene.epoch.text}, "
+              f"states from {m.scene.sc_oem} and {m.scene.body_oem}")
     print(f"  instrument: {m.instrument.width}x{m.instrument.height} px, f = {m.instrument.focal_length:.6g} m")
     print(f"  results: {project.output_dir}")
     for note in project.migrations:
@@ -273,7 +275,8 @@ def cmd_examples(args) -> int:
 
     from .resources import resource_dir
 
-    sources = sorted(resource_dir("examples").glob("*.sispo"))
+    # the projects and the CCSDS files the OEM example reads beside it
+    sources = sorted(p for pattern in ("*.sispo", "*.oem", "*.aem") for p in resource_dir("examples").glob(pattern))
     if not sources:
         print(f"sispo: error: no example projects found in {resource_dir('examples')}", file=sys.stderr)
         return EXIT_INVALID

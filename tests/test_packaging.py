@@ -47,7 +47,8 @@ def dist(tmp_path_factory) -> dict[str, Path]:
 
 
 def test_sdist_and_wheel_carry_the_resources(dist):
-    examples = sorted(p.name for p in (ROOT / "resources" / "examples").glob("*.sispo"))
+    examples = sorted(p.name for pattern in ("*.sispo", "*.oem", "*.aem")
+                      for p in (ROOT / "resources" / "examples").glob(pattern))
     shapes = sorted(p.name for p in (ROOT / "resources" / "shapes").iterdir())
     names = zipfile.ZipFile(dist["wheel"]).namelist()
     assert sorted(Path(n).name for n in names if n.startswith("pipeline/_resources/examples/")) == examples

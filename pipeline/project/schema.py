@@ -232,10 +232,17 @@ class StateFrame(Section):
 class Scene(Section):
     """How the geometry is given: a B-plane fly-by from [orbit] + [encounter], or explicit states."""
 
-    kind: Literal["flyby", "states"] = Field(
-        "flyby", description="'flyby': [orbit] + [encounter] + [sampling]; 'states': the frames of scene.states.")
+    kind: Literal["flyby", "states", "oem"] = Field(
+        "flyby", description="'flyby': [orbit] + [encounter] + [sampling]; 'states': the frames of scene.states; "
+        "'oem': [sampling] times around scene.epoch, states from CCSDS OEM files, attitudes from AEM files.")
     epoch: Optional[EpochField] = Field(
-        None, description="Reference epoch (t = 0) of an explicit-state scene; default: the first state's epoch.")
+        None, description="Reference epoch (t = 0): default the first state's epoch ('states'); required for 'oem'.")
+    sc_oem: Optional[str] = Field(None, description="CCSDS OEM of the spacecraft (heliocentric, ICRF), in the "
+                                                    "project folder ('oem').")
+    body_oem: Optional[str] = Field(None, description="CCSDS OEM of the body centre ('oem').")
+    camera_aem: Optional[str] = Field(None, description="CCSDS AEM: ICRF -> camera frame (scene.camera_axes); "
+                                                        "none: boresight on the body centre ('oem').")
+    body_aem: Optional[str] = Field(None, description="CCSDS AEM: ICRF -> body-fixed; none: the [body] rotation model.")
     attitude: Literal["icrf_to_camera", "camera_to_icrf"] = Field(
         "icrf_to_camera", description="What the camera rotation maps: 'icrf_to_camera': v_cam = R v_icrf (Orekit's "
         "attitude, SPICE's C-matrix); 'camera_to_icrf': v_icrf = R v_cam (the camera axes' directions in ICRF).")
@@ -254,6 +261,20 @@ class Scene(Section):
                     raise ValueError(f"scene.states[{k}].epoch: states must be in time order")
         elif self.states:
             raise ValueError(f"scene.states: given, but scene.kind = {self.kind!r} (set kind = 'states')")
+        files = ("sc_oem", "body_oem", "camera_aem", "body_aem")
+        if self.kind == "oem":
+            for name in ("epoch", "sc_oem", "body_oem"):
+                if getattr(self, name) is None:
+                    raise ValueError(f"scene.{name}: required when scene.kind = 'oem'")
+            for name in files:
+                value = getattr(self, name)
+                if value is not None and (not value or "\x00" in value):
+                    raise ValueError(f"scene.{name}: expected a file name")
+                if value is not None and (value.startswith(("/", "\\")) or ".." in value.replace("\\", "/").split("/")
+                                          or (len(value) > 1 and value[1] == ":")):
+                    raise ValueError(f"scene.{name} = {value!r}: expected a file inside the project folder")
+        elif any(getattr(self, n) is not None for n in files):
+            raise ValueError(f"scene.sc_oem/body_oem/camera_aem/body_aem: given, but scene.kind = {self.kind!r}")
         return self
 
 
@@ -563,7 +584,7 @@ class ProjectModel(Section):
             for name in ("orbit", "encounter"):
                 if getattr(self, name) is None:
                     raise ValueError(f"{name}: required field is missing (a fly-by scene needs [orbit] and [encounter])")
-        elif self.sampling.frames != len(self.scene.states):
+        elif self.scene.kind == "states" and self.sampling.frames != len(self.scene.states):
             raise ValueError(f"sampling.frames = {self.sampling.frames}: an explicit-state scene has one frame per "
                              f"state ({len(self.scene.states)})")
         return self

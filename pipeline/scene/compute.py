@@ -17,7 +17,7 @@ from .geometry import (b_plane_direction, camera_from_icrf, flyby_relative, phas
 from .orbit import state_from_elements
 from .pointing import apply_errors, pointing_errors
 from .sampling import frame_times
-from .states import build_states_scene
+from .states import build_ccsds_scene, build_states_scene
 from .table import SceneError, SceneTable, body_rotation, derived_columns, size_facts
 
 __all__ = ["COLUMNS", "SceneError", "SceneTable", "build_scene", "build_flyby_scene"]
@@ -54,8 +54,9 @@ def approach_direction(enc, body_v_icrf: np.ndarray) -> np.ndarray:
     return radec_to_unit(enc.approach_ra, enc.approach_dec)
 
 
-def build_scene(model) -> SceneTable:
-    """Compute the per-frame geometry of a project (a fly-by, or explicit states: ``scene.kind``).
+def build_scene(model, directory=None) -> SceneTable:
+    """Compute the per-frame geometry of a project (a fly-by, explicit states, or CCSDS files: ``scene.kind``;
+    ``directory`` is the project's folder, where the files of a 'oem' scene are).
 
     Raises
     ------
@@ -64,6 +65,8 @@ def build_scene(model) -> SceneTable:
     """
     if model.scene.kind == "states":
         return build_states_scene(model)
+    if model.scene.kind == "oem":
+        return build_ccsds_scene(model, directory)
     return build_flyby_scene(model)
 
 

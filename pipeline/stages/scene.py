@@ -98,7 +98,14 @@ class SceneStage(Stage):
         from ..scene.shapes import shape_source
 
         source = shape_source(project.model.body, project.directory)
-        return {"shape": source} if source is not None and source.is_file() else {}
+        files = {"shape": source} if source is not None and source.is_file() else {}
+        scene = project.model.scene
+        for name in ("sc_oem", "body_oem", "camera_aem", "body_aem"):  # CCSDS inputs, hashed by content
+            if getattr(scene, name, None):
+                path = project.directory / getattr(scene, name)
+                if path.is_file():
+                    files[name] = path
+        return files
 
     def _truth(self, ctx: StageContext, gsd_m: float, folder: Path) -> dict:
         """Build (or reuse) the truth mesh and link ``truth.ply`` into ``folder``; returns its facts."""
@@ -191,7 +198,7 @@ class SceneStage(Stage):
         from ..scene.oem import oem_text
         from ..timescales import astropy_time
 
-        table = build_scene(ctx.model)
+        table = build_scene(ctx.model, ctx.project.directory)
         a, facts = table.arrays, table.facts
         np.savez(folder / FRAMES, **a)
         time_cls = astropy_time()
