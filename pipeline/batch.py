@@ -123,7 +123,8 @@ def _run_report(run: StudyRun, graph: Graph, result: RunResult, manifest: dict, 
                 progress: Progress, token: CancelToken) -> str:
     model = run.project.model
     records = result.records
-    sections = [("Project", _project_table(run))]
+    sections = run_sections(graph, result, cache, progress, token, hook="headline")  # e.g. mission / shape / bound
+    sections.append(("Project", _project_table(run)))
     rows = []
     total = sum(r.seconds for r in records)
     for r in records:
@@ -170,7 +171,7 @@ def _write_run(result: RunResult, folder: Path, graph: Graph, cache: Cache, *, p
                                 executor=executor)
     except OSError as exc:
         why = f"cannot write the results folder {folder}: {exc.strerror or exc}"
-        log.error(why)
+        log.info(why)  # the command line prints the run error once
         result.status, result.error = "failed", f"{result.error}; {why}" if result.error else why
         try:
             manifest = build_manifest(result.run.project, result.run.run_id, result.run.label, result.records,

@@ -78,8 +78,12 @@ def _sub_parser(command: str) -> argparse.ArgumentParser:
     if command == "validate":
         parser.add_argument("project")
     elif command == "import-sispo":
-        parser.add_argument("definition", help="SISPO 0.1.0 definition.json")
+        parser.add_argument("definition", help="SISPO 0.1.0 or 0.2.0 definition.json")
         parser.add_argument("-o", "--output", required=True, help="project file to write")
+        parser.add_argument("--from-version", choices=["0.1.0", "0.2.0"],
+                            help="the SISPO version the file was written for (default: detected from its keys)")
+        parser.add_argument("--as-intended", action="store_true",
+                            help="read the file's evident intent instead of what SISPO's code simulated")
         parser.add_argument("--overwrite", action="store_true", help="replace an existing output file")
     elif command == "examples":
         parser.add_argument("folder", nargs="?", default="sispo-examples", help="where to copy them")
@@ -188,8 +192,14 @@ def cmd_validate(args) -> int:
         return EXIT_INVALID
     m = project.model
     print(f"{Path(args.project).name}: valid (schema {m.schema_version}), {len(runs)} run(s)")
-    print(f"  encounter: {m.encounter.distance:.6g} m at {m.encounter.speed:.6g} m/s, {m.encounter.date.text}")
-    print(f"  sampling: {m.sampling.frames} frames over {m.sampling.duration:.6g} s ({m.sampling.mode})")
+    if m.scene.kind == "flyby":
+        print(f"  encounter: {m.encounter.distance:.6g} m at {m.encounter.speed:.6g} m/s, {m.encounter.date.text}")
+        print(f"  sampling: {m.sampling.frames} frames over {m.sampling.duration:.6g} s ({m.sampling.mode})")
+    elif m.scene.kind == "states":
+        print(f"  scene: {m.sampling.frames} frames from given states, first at {m.scene.states[0].epoch.text}")
+    else:
+        print(f"  scene: {m.sampling.frames} frames over {m.sampling.duration:.6g} s around {m.scene.epoch.text}, "
+              f"states from {m.scene.sc_oem} and {m.scene.body_oem}")
     print(f"  instrument: {m.instrument.width}x{m.instrument.height} px, f = {m.instrument.focal_length:.6g} m")
     print(f"  results: {project.output_dir}")
     for note in project.migrations:
@@ -198,7 +208,7 @@ def cmd_validate(args) -> int:
 
 
 def cmd_import(args) -> int:
-    """Convert a SISPO 0.1.0 definition.json."""
+    """Convert a SISPO 0.1.0 / 0.2.0 definition.json (every problem of the file on one line)."""
     from .project import ProjectError
     from .project.legacy import LegacyError, import_definition
 
@@ -208,7 +218,8 @@ def cmd_import(args) -> int:
               file=sys.stderr)
         return EXIT_INVALID
     try:
-        project, warnings = import_definition(args.definition, out)
+        project, warnings = import_definition(args.definition, out, version=args.from_version,
+                                              as_intended=args.as_intended)
     except (LegacyError, ProjectError) as exc:
         print(f"sispo: cannot import: {exc}", file=sys.stderr)
         return EXIT_INVALID
@@ -223,7 +234,11 @@ def cmd_cache(args) -> int:
     """Cache maintenance."""
     from .cache import Cache
 
-    cache = Cache(args.cache)
+    try:
+        cache = Cache(args.cache)
+    except OSError as exc:  # a file where the folder should be, or no permission: one line
+        print(f"sispo: error: cache folder {args.cache or 'default'}: {exc.strerror or exc}", file=sys.stderr)
+        return EXIT_INVALID
     if args.action == "info":
         keys = cache.keys()
         size = sum(f.stat().st_size for f in cache.objects.rglob("*") if f.is_file())
@@ -245,6 +260,10 @@ def cmd_cache(args) -> int:
             return EXIT_STAGE_FAILED
         return EXIT_OK
     stats = cache.gc(dry_run=args.dry_run)
+    if stats.get("no_lock"):
+        print(f"sispo: cache {cache.root}: cannot lock gc.lock ({stats['no_lock']}), so running runs cannot be seen; "
+              "nothing removed", file=sys.stderr)
+        return EXIT_STAGE_FAILED
     if stats.get("busy"):
         print(f"sispo: cache {cache.root} is in use by a running batch or GUI run; nothing removed (run gc when it "
               "ends)", file=sys.stderr)
@@ -260,7 +279,8 @@ def cmd_examples(args) -> int:
 
     from .resources import resource_dir
 
-    sources = sorted(resource_dir("examples").glob("*.sispo"))
+    # the projects and the CCSDS files the OEM example reads beside it
+    sources = sorted(p for pattern in ("*.sispo", "*.oem", "*.aem") for p in resource_dir("examples").glob(pattern))
     if not sources:
         print(f"sispo: error: no example projects found in {resource_dir('examples')}", file=sys.stderr)
         return EXIT_INVALID
