@@ -8,7 +8,7 @@ from setuptools import find_packages, setup
 
 RESOURCE_DATA = {
     "pipeline._resources": [],
-    "pipeline._resources.examples": ["*.sispo", "*.oem", "*.aem"],
+    "pipeline._resources.examples": ["*.sispo", "*.oem", "*.aem", "*.tm", "*.bsp", "*.bc", "*.tsc", "*.tf"],
     "pipeline._resources.shapes": ["*.obj", "*.md"],
 }
 

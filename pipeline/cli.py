@@ -275,8 +275,8 @@ def cmd_examples(args) -> int:
 
     from .resources import resource_dir
 
-    # the projects and the CCSDS files the OEM example reads beside it
-    sources = sorted(p for pattern in ("*.sispo", "*.oem", "*.aem") for p in resource_dir("examples").glob(pattern))
+    # the projects, and the CCSDS files and SPICE kernels the OEM and SPICE examples read beside them
+    sources = sorted(p for pattern in ("*.sispo", "*.oem", "*.aem", "*.tm", "*.bsp", "*.bc", "*.tsc", "*.tf") for p in resource_dir("examples").glob(pattern))
     if not sources:
         print(f"sispo: error: no example projects found in {resource_dir('examples')}", file=sys.stderr)
         return EXIT_INVALID

@@ -47,7 +47,7 @@ def dist(tmp_path_factory) -> dict[str, Path]:
 
 
 def test_sdist_and_wheel_carry_the_resources(dist):
-    examples = sorted(p.name for pattern in ("*.sispo", "*.oem", "*.aem")
+    examples = sorted(p.name for pattern in ("*.sispo", "*.oem", "*.aem", "*.tm", "*.bsp", "*.bc", "*.tsc", "*.tf")
                       for p in (ROOT / "resources" / "examples").glob(pattern))
     shapes = sorted(p.name for p in (ROOT / "resources" / "shapes").iterdir())
     names = zipfile.ZipFile(dist["wheel"]).namelist()

@@ -232,17 +232,26 @@ class StateFrame(Section):
 class Scene(Section):
     """How the geometry is given: a B-plane fly-by from [orbit] + [encounter], or explicit states."""
 
-    kind: Literal["flyby", "states", "oem"] = Field(
+    kind: Literal["flyby", "states", "oem", "spice"] = Field(
         "flyby", description="'flyby': [orbit] + [encounter] + [sampling]; 'states': the frames of scene.states; "
-        "'oem': [sampling] times around scene.epoch, states from CCSDS OEM files, attitudes from AEM files.")
+        "'oem': [sampling] times around scene.epoch, states from CCSDS OEM files, attitudes from AEM files; "
+        "'spice': the same from SPICE kernels (SPK, CK + frames kernel, meta-kernels).")
     epoch: Optional[EpochField] = Field(
-        None, description="Reference epoch (t = 0): default the first state's epoch ('states'); required for 'oem'.")
+        None, description="Reference epoch (t = 0): default the first state's epoch ('states'); required for "
+        "'oem' and 'spice'.")
     sc_oem: Optional[str] = Field(None, description="CCSDS OEM of the spacecraft (heliocentric, ICRF), in the "
                                                     "project folder ('oem').")
     body_oem: Optional[str] = Field(None, description="CCSDS OEM of the body centre ('oem').")
     camera_aem: Optional[str] = Field(None, description="CCSDS AEM: ICRF -> camera frame (scene.camera_axes); "
                                                         "none: boresight on the body centre ('oem').")
     body_aem: Optional[str] = Field(None, description="CCSDS AEM: ICRF -> body-fixed; none: the [body] rotation model.")
+    spice_kernels: list[str] = Field(default_factory=list, description="SPICE kernels or meta-kernels in the project "
+                                     "folder ('spice'); a meta-kernel's paths are relative to it.")
+    spice_sc: Optional[str] = Field(None, description="NAIF name or ID of the spacecraft ('spice').")
+    spice_body: Optional[str] = Field(None, description="NAIF name or ID of the body ('spice').")
+    spice_camera_frame: Optional[str] = Field(None, description="SPICE frame of the camera (CK + FK; axes per "
+                                              "scene.camera_axes); none: boresight on the body centre.")
+    spice_body_frame: Optional[str] = Field(None, description="SPICE body-fixed frame; none: the [body] rotation model.")
     attitude: Literal["icrf_to_camera", "camera_to_icrf"] = Field(
         "icrf_to_camera", description="What the camera rotation maps: 'icrf_to_camera': v_cam = R v_icrf (Orekit's "
         "attitude, SPICE's C-matrix); 'camera_to_icrf': v_icrf = R v_cam (the camera axes' directions in ICRF).")
@@ -275,6 +284,19 @@ class Scene(Section):
                     raise ValueError(f"scene.{name} = {value!r}: expected a file inside the project folder")
         elif any(getattr(self, n) is not None for n in files):
             raise ValueError(f"scene.sc_oem/body_oem/camera_aem/body_aem: given, but scene.kind = {self.kind!r}")
+        spice = ("spice_sc", "spice_body", "spice_camera_frame", "spice_body_frame")
+        if self.kind == "spice":
+            for name in ("epoch", "spice_sc", "spice_body"):
+                if getattr(self, name) is None:
+                    raise ValueError(f"scene.{name}: required when scene.kind = 'spice'")
+            if not self.spice_kernels:
+                raise ValueError("scene.spice_kernels: at least one kernel (or meta-kernel) when scene.kind = 'spice'")
+            for value in self.spice_kernels:
+                if not value or "\x00" in value or value.startswith(("/", "\\")) or (len(value) > 1 and value[1] == ":") \
+                        or ".." in value.replace("\\", "/").split("/"):
+                    raise ValueError(f"scene.spice_kernels: {value!r} is not a file inside the project folder")
+        elif self.spice_kernels or any(getattr(self, n) is not None for n in spice):
+            raise ValueError(f"scene.spice_*: given, but scene.kind = {self.kind!r}")
         return self
 
 

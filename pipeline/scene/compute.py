@@ -17,7 +17,7 @@ from .geometry import (b_plane_direction, camera_from_icrf, flyby_relative, phas
 from .orbit import state_from_elements
 from .pointing import apply_errors, pointing_errors
 from .sampling import frame_times
-from .states import build_ccsds_scene, build_states_scene
+from .states import build_ccsds_scene, build_spice_scene, build_states_scene
 from .table import SceneError, SceneTable, body_rotation, derived_columns, size_facts
 
 __all__ = ["COLUMNS", "SceneError", "SceneTable", "build_scene", "build_flyby_scene"]
@@ -67,6 +67,8 @@ def build_scene(model, directory=None) -> SceneTable:
         return build_states_scene(model)
     if model.scene.kind == "oem":
         return build_ccsds_scene(model, directory)
+    if model.scene.kind == "spice":
+        return build_spice_scene(model, directory)
     return build_flyby_scene(model)
 
 

@@ -171,3 +171,32 @@ def camera_from_icrf_given(R_b_from_icrf: np.ndarray, axes: str) -> np.ndarray:
     from .attitude import OPENCV_FROM_AXES
 
     return OPENCV_FROM_AXES[axes] @ R_b_from_icrf
+
+
+def build_spice_scene(model, directory) -> SceneTable:
+    """The frame table of a scene from SPICE kernels (``scene.kind = 'spice'``): ``[sampling]`` times around
+    ``scene.epoch``; SPK states, CK/FK attitudes (or pointing / the rotation model); see :mod:`.spice`."""
+    from .sampling import frame_times
+    from .spice import SpiceSceneError, et_of, spice_states
+
+    scene, smp = model.scene, model.sampling
+    if directory is None:
+        raise SceneError("scene.kind = 'spice': the project's folder is needed to read its kernels")
+    epoch0 = scene.epoch
+    t = frame_times(smp.mode, smp.duration, smp.frames, smp.slowmotion_factor, smp.times)
+    jd2 = epoch0.jd2 + t / 86400.0
+    jd1 = np.full_like(t, epoch0.jd1)
+    try:
+        sc_r, sc_v, body_r, body_v, R_cam, R_body = spice_states(scene, directory, et_of(jd1, jd2))
+    except SpiceSceneError as exc:
+        raise SceneError(str(exc)) from None
+    from .attitude import OPENCV_FROM_AXES
+
+    cams = [None] * t.size if R_cam is None else [OPENCV_FROM_AXES[scene.camera_axes] @ R for R in R_cam]
+    bodies = [None] * t.size if R_body is None else list(R_body)
+    from ..timescales import astropy_time
+
+    labels = list(astropy_time()(jd1, jd2, format="jd", scale="tdb").isot)
+    return frame_table(model, epoch0, t, jd1, jd2, sc_r, sc_v, body_r, body_v, cams, bodies,
+                       [f"{x} TDB" for x in labels], kind="spice", where="scene",
+                       notes=["SPICE J2000 taken as ICRF (NAIF's convention); geometric states (no light time)"])

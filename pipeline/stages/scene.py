@@ -105,6 +105,14 @@ class SceneStage(Stage):
                 path = project.directory / getattr(scene, name)
                 if path.is_file():
                     files[name] = path
+        if scene.kind == "spice":  # every kernel, a meta-kernel's list included, hashed by content
+            from ..scene.spice import SpiceSceneError, kernel_files
+
+            try:
+                for k, path in enumerate(kernel_files(project.directory, scene.spice_kernels)):
+                    files[f"spice_{k}"] = path
+            except SpiceSceneError:
+                pass  # the scene stage reports it with the kernel's name
         return files
 
     def _truth(self, ctx: StageContext, gsd_m: float, folder: Path) -> dict:
