@@ -75,11 +75,12 @@ class SceneStage(Stage):
     }
 
     def params(self, model) -> dict:
-        """Orbit, encounter, sampling, body, pointing, stars and the camera's optics."""
+        """Scene kind (fly-by: orbit and encounter; or the states), sampling, body, pointing, stars, optics."""
         inst = section_params(model.instrument)
+        geometry = {"orbit": section_params(model.orbit), "encounter": section_params(model.encounter)} \
+            if model.scene.kind == "flyby" else {"scene": section_params(model.scene)}
         return {
-            "orbit": section_params(model.orbit),
-            "encounter": section_params(model.encounter),
+            **geometry,
             "sampling": section_params(model.sampling),
             "body": section_params(model.body, exclude=("albedo", "albedo_convention", "reflectance", "shape_file")),
             "pointing": section_params(model.pointing),
@@ -97,7 +98,22 @@ class SceneStage(Stage):
         from ..scene.shapes import shape_source
 
         source = shape_source(project.model.body, project.directory)
-        return {"shape": source} if source is not None and source.is_file() else {}
+        files = {"shape": source} if source is not None and source.is_file() else {}
+        scene = project.model.scene
+        for name in ("sc_oem", "body_oem", "camera_aem", "body_aem"):  # CCSDS inputs, hashed by content
+            if getattr(scene, name, None):
+                path = project.directory / getattr(scene, name)
+                if path.is_file():
+                    files[name] = path
+        if scene.kind == "spice":  # every kernel, a meta-kernel's list included, hashed by content
+            from ..scene.spice import SpiceSceneError, kernel_files
+
+            try:
+                for k, path in enumerate(kernel_files(project.directory, scene.spice_kernels)):
+                    files[f"spice_{k}"] = path
+            except SpiceSceneError:
+                pass  # the scene stage reports it with the kernel's name
+        return files
 
     def _truth(self, ctx: StageContext, gsd_m: float, folder: Path) -> dict:
         """Build (or reuse) the truth mesh and link ``truth.ply`` into ``folder``; returns its facts."""
@@ -190,7 +206,7 @@ class SceneStage(Stage):
         from ..scene.oem import oem_text
         from ..timescales import astropy_time
 
-        table = build_scene(ctx.model)
+        table = build_scene(ctx.model, ctx.project.directory)
         a, facts = table.arrays, table.facts
         np.savez(folder / FRAMES, **a)
         time_cls = astropy_time()
@@ -209,7 +225,7 @@ class SceneStage(Stage):
                                                   creation_date=utc[0][:19]))
         ctx.token.check()
         facts.update(self._truth(ctx, float(a["gsd_m"].min()), folder))
-        if facts["truth_max_radius_m"] >= ctx.model.encounter.distance:
+        if facts["truth_max_radius_m"] >= facts["closest_approach_m"]:
             facts["warnings"].append("closest approach is within the body's largest radius: the spacecraft "
                                      "may pass through the surface")
         if ctx.model.stars.enabled:
