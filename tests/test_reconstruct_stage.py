@@ -153,6 +153,9 @@ def test_spatial_matching_priors_and_perturbed_known_poses(flyby, tmp_path):
     shutil.copy(path, variant)
     replace_line(variant, "[reconstruction]", '[reconstruction]\nmatcher = "spatial"\npose_position_error = "5 m"')
     replace_line(variant, 'mappers = ["incremental", "prior", "known_poses"]', 'mappers = ["prior", "known_poses"]')
+    # the pose error model alone: without [navigation] the mission placement is against the simulated
+    # poses (with it, the cameras would carry the knowledge's ~850 m OD offset, tested above)
+    replace_line(variant, "[navigation]", "[navigation]\nenabled = false")
     outcome = run_batch(variant, cache_dir=folder / "cache", out_dir=tmp_path / "out")
     assert outcome.status == "ok", outcome.runs[0].error
     rec = _result(outcome, "reconstruct")
@@ -177,6 +180,7 @@ def test_study_report_shows_reconstruction_against_data_volume(flyby, tmp_path):
     assert outcome.status == "ok" and len(outcome.runs) == 2
     html = (tmp_path / "out" / "report.html").read_text()
     assert "Reconstruction against data volume" in html and "accuracy median [% R]" in html
+    assert "compared on the <b>mission</b> score" in html and "scored model" in html
 
 
 def test_a_forced_rerun_reproduces_the_reconstruction(flyby, tmp_path):
