@@ -85,6 +85,9 @@ def test_the_images_improve_the_known_attitude(runs, seed):
     assert adjusted["pointing_arcsec_median"] < 0.8 * known["pointing_arcsec_median"]
     assert adjusted["attitude_arcsec_median"] < known["attitude_arcsec_median"]
     assert adjusted["position_m_median"] <= known["position_m_median"] + 0.5
+    # optical navigation's centre of figure would tell the offset several times better (not applied)
+    extra = {c["name"]: c for c in out[seed][0]["candidates"]}["navigation"]["extra"]
+    assert extra["opnav_centre_error_m"] < 0.3 * known["position_m_median"]
 
 
 def test_every_frame_lost_is_one_line(runs):

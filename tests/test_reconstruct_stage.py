@@ -29,6 +29,8 @@ def flyby(tmp_path_factory):
     # images-only SfM and SGBM (the navigation mapper and PatchMatch have their own tests)
     replace_line(path, '# mappers: with the [navigation]', 'mappers = ["incremental", "prior", "known_poses"]\n#')
     replace_line(path, 'dense = "patchmatch"', 'dense = "sgbm"')
+    # no navigation knowledge: the mission score places the model by the simulated poses
+    replace_line(path, "[navigation]\n", "[navigation]\nenabled = false\n")
     replace_line(path, "rd = [", "rd_unused = [")
     text = path.read_text()
     start = text.index("rd_unused = [")

@@ -255,10 +255,31 @@ class NavigationMapper(Mapper):
         R = np.array([model.image(i).cam_from_world().rotation.matrix() for i in ids])
         c = np.array([np.asarray(model.image(i).projection_center()) for i in ids])
         R_true, c_true = scene["R_cam_from_body"][k], scene["cam_pos_body_m"][k]
+        points = np.array([p.xyz for p in model.points3D.values()], float).reshape(-1, 3)
+        centre = centre_of_figure(points)
+        offset_true = np.mean(c - c_true, axis=0)  # the model's common shift (diagnostic: uses the truth)
         return {"offset_estimate_m": [float(v) for v in np.mean(known.cam_pos_body_m[k] - c, axis=0)],
+                # what optical navigation could add (not applied): the sparse points' sphere-fit centre as
+                # the body origin's estimate, and its distance from the model's true offset
+                "opnav_centre_m": None if centre is None else [float(v) for v in centre],
+                "opnav_centre_error_m": None if centre is None else float(np.linalg.norm(centre - offset_true)),
                 "errors_truth_diagnostic": {
                     "knowledge": camera_errors(known.R_cam_from_body[k], known.cam_pos_body_m[k], R_true, c_true),
                     "adjusted": camera_errors(R, c, R_true, c_true)}}
+
+
+def centre_of_figure(points: np.ndarray, min_points: int = 20):
+    """Centre of the least-squares sphere through ``points`` (algebraic fit), or None with too few points.
+
+    Optical navigation's estimate of the body origin when centre of figure = centre of mass; from one
+    side of the body it is biased by the shape's departure from a sphere.
+    """
+    if len(points) < min_points:
+        return None
+    A = np.column_stack([2 * points, np.ones(len(points))])
+    b = np.einsum("ij,ij->i", points, points)
+    sol, *_ = np.linalg.lstsq(A, b, rcond=None)
+    return sol[:3]
 
 
 def pixel_sigma(rec) -> float:
