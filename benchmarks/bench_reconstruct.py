@@ -106,6 +106,11 @@ def run_config(frames: int, width: int, root: Path, cache: Path, method: str = "
                 "mesh_completeness_observed": ev.get("mesh", {}).get("completeness_observed"),
                 "precision": ev["metrics"].get("precision"),
                 "fscore": ev["metrics"]["fscore"], "camera_position_error_m": ev["cameras"]["position_error_m_mean"],
+                # the evaluate stage's named scores: mission (placed by the knowledge) and shape (rigid fit)
+                "mission_fscore": ((ev.get("scores") or {}).get("mission") or {}).get("mesh", {}).get("fscore"),
+                "shape_fscore": ((ev.get("scores") or {}).get("shape") or {}).get("mesh", {}).get("fscore"),
+                "shape_completeness_observed": ((ev.get("scores") or {}).get("shape") or {}).get("mesh", {}).get(
+                    "completeness_observed"),
                 "gsd_pct_R": 100 * gsd / ev["radius_m"]})
     return row
 
@@ -114,9 +119,9 @@ def table(rows: list[dict]) -> str:
     """The speed-against-error table as text."""
     head = (f"{'config':>9} {'method':>20} {'status':>7} {'recon s':>8} {'cpu s':>7} {'dense s':>7} {'mesh s':>7} "
             f"{'reg':>4} {'sparse %R':>9} {'known %R':>8} {'mesh %R':>7} {'compl.':>6} {'prec.':>6} {'F':>6} "
-            f"{'GSD %R':>7}")
+            f"{'F miss.':>7} {'F shape':>7} {'GSD %R':>7}")
     lines = [head, "-" * len(head)]
-    fmt = lambda v, f: "-" if v is None else f.format(v)  # noqa: E731
+    fmt = lambda v, f: "-".rjust(len(f.format(0))) if v is None else f.format(v)  # noqa: E731
     for r in rows:
         st = r.get("steps_s", {})
         lines.append(f"{r['config']:>9} {r['method']:>20} {r['status']:>7} {fmt(r.get('reconstruct_s'), '{:8.1f}')} "
@@ -125,6 +130,7 @@ def table(rows: list[dict]) -> str:
                      f"{fmt(r.get('sparse_median_pct_R'), '{:9.3f}')} {fmt(r.get('known_poses_median_pct_R'), '{:8.3f}')} "
                      f"{fmt(r.get('mesh_median_pct_R'), '{:7.3f}')} {fmt(r.get('mesh_completeness_observed'), '{:6.3f}')} "
                      f"{fmt(r.get('precision'), '{:6.3f}')} {fmt(r.get('fscore'), '{:6.3f}')} "
+                     f"{fmt(r.get('mission_fscore'), '{:7.3f}')} {fmt(r.get('shape_fscore'), '{:7.3f}')} "
                      f"{fmt(r.get('gsd_pct_R'), '{:7.3f}')}")
     lines.append(f"goals for 120x1280: reconstruct <= {GOALS['reconstruct_s']:.0f} s (predecessor 21048 s), sparse "
                  f"median <= {GOALS['sparse_median_pct_R']} % R, mesh completeness (observed, tau = 1 % R) >= "
