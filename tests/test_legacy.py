@@ -283,3 +283,46 @@ def test_each_published_file_runs_reduced_through_scene_render_compose(tmp_path,
     n = load_project(out).model.sampling.frames
     composed = sorted((tmp_path / "o" / "stages" / "compose" / "items").glob("f*/science.png"))
     assert len(composed) == n
+
+
+# issue #14: hostile definitions (wrong types anywhere) end in exit 0 or exit 2 with one line, never a traceback
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+_HOSTILE = st.one_of(st.none(), st.booleans(), st.integers(-10**30, 10**30), st.floats(allow_nan=True),
+                     st.text(max_size=8), st.sampled_from(["fast", "\ud800", "a\x00b", "1e999"]),
+                     st.lists(st.sampled_from(["a", 1, None]), max_size=3), st.dictionaries(st.text(max_size=3),
+                                                                                            st.integers(), max_size=2))
+
+
+def _paths(node, prefix=()):
+    for key, value in node.items():
+        yield prefix + (key,)
+        if isinstance(value, dict):
+            yield from _paths(value, prefix + (key,))
+
+
+@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(which=st.integers(0, 6), choice=st.integers(0, 10_000), value=_HOSTILE, delete=st.booleans())
+def test_hostile_definitions_fail_cleanly(tmp_path_factory, which, choice, value, delete):
+    data = json.loads(SEVEN[which].read_text())
+    paths = list(_paths(data))
+    path = paths[choice % len(paths)]
+    node = data
+    for key in path[:-1]:
+        node = node[key]
+    if delete:
+        del node[path[-1]]
+    else:
+        node[path[-1]] = value
+    folder = tmp_path_factory.mktemp("hostile")
+    src = folder / "definition.json"
+    src.write_text(json.dumps(data))
+    code, err = _cli(["import-sispo", str(src), "-o", str(folder / "out.sispo")])
+    assert "Traceback" not in err
+    assert code in (0, 2), err
+    if code == 2:
+        assert len(err.strip().splitlines()) == 1, err
+        assert not (folder / "out.sispo").exists()
+    else:
+        load_project(folder / "out.sispo")

@@ -43,6 +43,8 @@ import math
 import re
 from pathlib import Path
 
+import numpy as np
+
 from .io import Project, project_from_raw
 from .schema import SCHEMA_VERSION
 from .validate import ProjectError
@@ -109,8 +111,13 @@ class LegacyError(ValueError):
 
 
 def _short(value, limit: int = 40) -> str:
-    text = ascii(value) if isinstance(value, str) else repr(value)
+    text = ascii(value)  # escapes line separators and surrogates: a message stays one printable line
     return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _printable(text: str) -> str:
+    """``text`` with control characters, line separators and lone surrogates escaped: one printable line."""
+    return "".join(c if c.isprintable() else ascii(c)[1:-1] for c in text)
 
 
 class _Reader:
@@ -122,7 +129,7 @@ class _Reader:
         self.used_trees: set[str] = set()  # key paths whose whole subtree was taken (warned about as a whole)
 
     def problem(self, text: str) -> None:
-        self.problems.append(text)
+        self.problems.append(_printable(text))
 
     def touch(self, where: str, key: str, subtree: bool = False) -> str:
         """Record that ``where.key`` was read; returns its path (``definition.`` dropped)."""
@@ -159,7 +166,7 @@ class _Reader:
 
     def num(self, parent: dict, key: str, where: str, *, default=None, required: bool = True, positive=False,
             nonnegative=False, integer=False):
-        self.touch(where, key)
+        self.touch(where, key, subtree=True)  # a wrong-typed table's keys are not 'unread'
         if key not in parent:
             if default is not None or not required:
                 return default
@@ -187,7 +194,7 @@ class _Reader:
         return int(value) if integer else float(value)
 
     def flag(self, parent: dict, key: str, where: str, default: bool = False) -> bool | None:
-        self.touch(where, key)
+        self.touch(where, key, subtree=True)  # a wrong-typed table's keys are not 'unread'
         value = parent.get(key, default)
         if value is None:
             self.problem(f"{where}.{key} = null: expected true/false or 0/1")
@@ -198,7 +205,7 @@ class _Reader:
         return None
 
     def text(self, parent: dict, key: str, where: str, default: str | None = None) -> str | None:
-        self.touch(where, key)
+        self.touch(where, key, subtree=True)  # a wrong-typed table's keys are not 'unread'
         if key in parent and parent[key] is None:
             self.problem(f"{where}.{key} = null: expected a string")
             return None
@@ -219,7 +226,7 @@ class _Reader:
         return value
 
     def strings(self, parent: dict, key: str, where: str) -> list[str]:
-        self.touch(where, key)
+        self.touch(where, key, subtree=True)  # a wrong-typed table's keys are not 'unread'
         value = parent.get(key, [])
         if value is None:
             return []
@@ -234,7 +241,7 @@ class _Reader:
         return out
 
     def vector(self, parent: dict, key: str, where: str, n: int, required: bool = True) -> list[float] | None:
-        self.touch(where, key)
+        self.touch(where, key, subtree=True)  # a wrong-typed table's keys are not 'unread'
         value = parent.get(key)
         if value is None:
             if required:
@@ -261,10 +268,21 @@ class _Reader:
             self.problem(f"{w}.{unknown[0]}: unknown date field (year, month, day, hour, minutes, seconds)")
             return None
         y, mo, d, h, mi = parts
+        if not (1 <= y <= 9999 and 1 <= mo <= 12 and 1 <= d <= 31 and 0 <= h <= 23 and 0 <= mi <= 59 and sec < 60):
+            self.problem(f"{w} = {y}-{mo}-{d} {h}:{mi}:{sec:g}: not a valid date")
+            return None
         whole = int(sec)
         frac = f"{sec - whole:.9f}"[1:].rstrip("0").rstrip(".")
         # the scale SISPO meant: every AbsoluteDate was built with TimeScalesFactory.getTDB()
-        return f"{y:04d}-{mo:02d}-{d:02d}T{h:02d}:{mi:02d}:{whole:02d}{frac} TDB"
+        text = f"{y:04d}-{mo:02d}-{d:02d}T{h:02d}:{mi:02d}:{whole:02d}{frac} TDB"
+        from ..timescales import parse_epoch
+
+        try:
+            parse_epoch(text)
+        except Exception:  # astropy/erfa raise several types for impossible dates (e.g. 30 February)
+            self.problem(f"{w} = {text}: not a valid date")
+            return None
+        return text
 
 
 def detect_version(data: dict) -> tuple[str | None, str]:
@@ -310,7 +328,7 @@ class _Converter(_Reader):
         self.opengl = False
 
     def warn(self, text: str) -> None:
-        self.warnings.append(text)
+        self.warnings.append(_printable(text))
 
     def line(self, what: str) -> str:
         return f"SISPO {self.v} {_LINES[what][self.v]}"
@@ -735,8 +753,15 @@ class _Converter(_Reader):
 
         el = orbit["_si"]
         dt = parse_epoch(date).seconds_since(parse_epoch(orbit["epoch"]))
-        r, vel = state_from_elements(el["a"], el["e"], el["i"], el["omega"], el["Omega"], el["M"], el["mu"], dt)
-        r, vel = [float(x) for x in r], [float(x) for x in vel]
+        try:
+            with np.errstate(all="raise"):
+                r, vel = state_from_elements(el["a"], el["e"], el["i"], el["omega"], el["Omega"], el["M"], el["mu"], dt)
+            r, vel = [float(x) for x in r], [float(x) for x in vel]
+            if not all(math.isfinite(x) for x in r + vel) or not any(r) or not any(vel):
+                raise FloatingPointError
+        except (ValueError, ArithmeticError, FloatingPointError):
+            self.problem(f"simulation.sssb.trj: no finite state of the body at encounter_date from these elements")
+            return
         if orbit["frame"] == "ecliptic_j2000":
             r = [float(x) for x in ICRF_FROM_ECLIPTIC @ r]
             vel = [float(x) for x in ICRF_FROM_ECLIPTIC @ vel]
@@ -780,10 +805,16 @@ class _Converter(_Reader):
             ep = parse_epoch(date)
             from astropy.time import TimeDelta
 
-            ca = time_cls(ep.jd1, ep.jd2, format="jd", scale="tdb", precision=9) + TimeDelta(t_ca, format="sec")
+            try:
+                ca = time_cls(ep.jd1, ep.jd2, format="jd", scale="tdb", precision=9) + TimeDelta(t_ca, format="sec")
+                ca_text = ca.isot
+            except Exception:  # erfa refuses dates beyond its range (an absurd distance or speed)
+                self.problem(f"simulation.encounter_distance = {dist:g}, relative_velocity = {speed:g}: the closest "
+                             "approach falls outside the dates that can be represented")
+                return
             if abs(angle) < 1e-9:  # the sunny side to rounding: say so rather than write 2e-16 deg
                 angle = 0.0
-            enc.update(date=f"{ca.isot} TDB", distance=f"{dist * perp_norm!r} m", speed=f"{speed!r} m/s",
+            enc.update(date=f"{ca_text} TDB", distance=f"{dist * perp_norm!r} m", speed=f"{speed!r} m/s",
                        side="b_plane_angle", b_plane_angle=f"{angle!r} deg")
             self._sampling(smp, mode, factor, t_sispo, shift=t_ca)
             self.warn(f"{where}: SISPO put the spacecraft {dist:g} m along {side_text} from the body at encounter_date, "
@@ -1033,7 +1064,7 @@ def convert_definition(data, warn, version: str | None = None, as_intended: bool
     raw = conv.convert()
     for path in conv.unread(data):  # a key no conversion read would be dropped silently: refuse it
         if not any(path in p for p in conv.problems):
-            conv.problem(f"{path}: no equivalent in SISPO Studio (not read by the SISPO {version} import)")
+            conv.problem(f"{ascii(path)[1:-1]}: no equivalent in SISPO Studio (not read by the SISPO {version} import)")
     if conv.problems:
         raise LegacyError(conv.problems)
     if isinstance(raw.get("orbit"), dict):
