@@ -23,8 +23,15 @@ def _scene(project_path, cache, out):
 
 def test_scene_files_and_oem(quick_copy, tmp_path):
     rec, folder = _scene(quick_copy, tmp_path / "c", tmp_path / "o")
-    for name in ("frames.npz", "frames.csv", "truth.ply", "stars.npz", "trajectory.oem", "scene.json"):
+    for name in ("frames.npz", "frames.csv", "truth.ply", "stars.npz", "trajectory.oem", "attitude.aem", "scene.json"):
         assert (folder / name).is_file(), name
+    from pipeline.scene.ccsds import interpolate_attitude, parse_aem
+
+    att = parse_aem((folder / "attitude.aem").read_text())
+    frames_ = np.load(folder / "frames.npz")
+    back = interpolate_attitude(att, frames_["tdb_jd1"][0], frames_["tdb_jd2"][0],
+                                (frames_["tdb_jd2"] - frames_["tdb_jd2"][0]) * 86400.0)
+    assert np.abs(back - frames_["R_cam_from_icrf"]).max() < 1e-7  # as written (epochs to 1 us, slew 0.05 rad/s)
     oem = (folder / "trajectory.oem").read_text().splitlines()
     assert oem[0] == "CCSDS_OEM_VERS = 2.0" and "REF_FRAME = ICRF" in oem and "TIME_SYSTEM = TDB" in oem
     data_lines = oem[oem.index("META_STOP") + 2:]

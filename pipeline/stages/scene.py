@@ -25,6 +25,7 @@ FRAMES_CSV = "frames.csv"
 TRUTH = "truth.ply"
 STARS = "stars.npz"
 TRAJECTORY = "trajectory.oem"
+ATTITUDE = "attitude.aem"
 SCENE_JSON = "scene.json"
 OEM_OBJECT_NAME = "SPACECRAFT"  # with OBJECT_ID = SISPO-SC; the project's name is cosmetic (not in the key)
 
@@ -62,7 +63,7 @@ class SceneStage(Stage):
 
     name = "scene"
     title = "Scene geometry"
-    STAGE_VERSION = 4  # 4: trajectory.oem without project name and wall-clock date
+    STAGE_VERSION = 5  # 5: attitude.aem (the camera attitude, CCSDS AEM); 4: trajectory.oem without project name
     depends_on = ()
     outputs = {
         FRAMES: "float64 per-frame arrays, keys in pipeline.scene.compute.COLUMNS (SI, body-fixed and ICRF)",
@@ -71,6 +72,7 @@ class SceneStage(Stage):
         STARS: "stars in view per frame (frame, source_id, u, v, g, v_mag); only when stars are enabled; "
                "synthetic faint stars have ids below -1e15 and g = NaN",
         TRAJECTORY: "CCSDS OEM 2.0 of the spacecraft (heliocentric ICRF, TDB)",
+        ATTITUDE: "CCSDS AEM 1.0 of the camera as simulated (ICRF -> camera, OpenCV axes, pointing errors applied, TDB)",
         SCENE_JSON: "column documentation and encounter facts",
     }
 
@@ -203,6 +205,7 @@ class SceneStage(Stage):
         import numpy as np
 
         from ..scene.compute import COLUMNS, build_scene
+        from ..scene.ccsds import aem_text
         from ..scene.oem import oem_text
         from ..timescales import astropy_time
 
@@ -223,6 +226,8 @@ class SceneStage(Stage):
         # creation date is the first state's epoch, and the run's manifest.json says when it ran
         (folder / TRAJECTORY).write_text(oem_text(OEM_OBJECT_NAME, list(t.isot), a["sc_r_m"], a["sc_v_mps"],
                                                   creation_date=utc[0][:19]))
+        (folder / ATTITUDE).write_text(aem_text(OEM_OBJECT_NAME, "CAMERA_OPENCV", list(t.isot), a["R_cam_from_icrf"],
+                                                creation_date=utc[0][:19]))
         ctx.token.check()
         facts.update(self._truth(ctx, float(a["gsd_m"].min()), folder))
         if facts["truth_max_radius_m"] >= facts["closest_approach_m"]:
