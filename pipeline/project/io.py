@@ -282,7 +282,9 @@ def check_mesh_file(project: Project) -> None:
     """Refuse a user mesh (``body.shape = 'file'``) that cannot be a body: no volume, NaN vertices.
 
     Read once per project file (not per study run); a missing or unreadable file is left to the scene
-    stage, which names it.
+    stage, which names it. A ``.blend`` file is read by Blender in a worker process
+    (:func:`pipeline.scene.blend.read_blend_mesh`): a missing object (the file's mesh objects are
+    listed), an object that is not a mesh, or a file that is no .blend is refused here.
     """
     body = project.model.body
     if body.shape != "file" or not body.shape_file:
@@ -293,8 +295,24 @@ def check_mesh_file(project: Project) -> None:
     import numpy as np
     import trimesh
 
+    from ..scene.blend import BlendError, check_blend_header, is_blend_path, read_blend_mesh
     from ..scene.shapes import mesh_problem
 
+    if is_blend_path(path):  # read by Blender in a worker process (never bpy in this one)
+        try:
+            check_blend_header(path)
+        except BlendError as exc:
+            raise ProjectError(f"body.shape_file = {body.shape_file!r}: {exc}", "body.shape_file") from None
+        try:
+            vertices, faces = read_blend_mesh(path, body.shape_object)
+        except BlendError as exc:
+            raise ProjectError(f"body.shape_file = {body.shape_file!r}, body.shape_object = "
+                               f"{body.shape_object!r}: {exc}", "body.shape_object") from None
+        problem = mesh_problem(vertices, faces)
+        if problem:
+            raise ProjectError(f"body.shape_file = {body.shape_file!r}, body.shape_object = "
+                               f"{body.shape_object!r}: {problem}", "body.shape_object")
+        return
     try:
         loaded = trimesh.load(str(path), force="mesh", process=False)
     except Exception as exc:  # a mesh library's parse error, whatever its type: one line

@@ -60,7 +60,11 @@ class Body(Section):
 
     name: str = cosmetic("body", "Label of the body.")
     shape: str = Field("procedural", description="'procedural', 'file', or a shipped model name.")
-    shape_file: Optional[str] = Field(None, description="Mesh file (OBJ/PLY/STL/glTF) when shape = 'file'.")
+    shape_file: Optional[str] = Field(
+        None, description="Mesh file (OBJ/PLY/STL/glTF, or a Blender .blend with shape_object) when shape = 'file'.")
+    shape_object: Optional[str] = Field(
+        None, description="Name of the mesh object to read when shape_file is a .blend file (its world transform "
+                          "and modifiers applied); only for .blend files.")
     shape_unit: Literal["m", "km"] = Field("km", description="Length unit of the vertices in shape_file.")
     diameter: quantity("length", gt=0.0, sane=(0.1, 1e7, "a small body from a 10 cm boulder to a 10 000 km world")) = Field(
         ..., description="Volume-equivalent diameter [m].")
@@ -97,6 +101,12 @@ class Body(Section):
             )
         if self.shape == "file" and not self.shape_file:
             raise ValueError("body.shape_file: required when body.shape = 'file'")
+        blend = self.shape == "file" and str(self.shape_file).lower().endswith(".blend")
+        if self.shape_object is not None and not blend:
+            raise ValueError(f"body.shape_object = {self.shape_object!r}: only for a .blend body.shape_file "
+                             "(with body.shape = 'file')")
+        if self.shape_object is not None and not self.shape_object.strip():
+            raise ValueError("body.shape_object = '': expected the name of a mesh object in the .blend file")
         return self
 
 

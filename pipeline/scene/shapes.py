@@ -255,28 +255,49 @@ def mesh_problem(vertices: np.ndarray, faces: np.ndarray) -> str:
     return ""
 
 
-def load_shape(path: str | Path, unit_m: float, diameter_m: float | None) -> TruthShape:
-    """Import an OBJ/PLY/STL/glTF mesh (trimesh), repair it and express it in metres.
+def load_shape(path: str | Path, unit_m: float, diameter_m: float | None,
+               object_name: str | None = None) -> TruthShape:
+    """Import an OBJ/PLY/STL/glTF mesh (trimesh) or a .blend object, repair it and express it in metres.
 
     Parameters
     ----------
     path : path-like
-        Mesh file.
+        Mesh file; a ``.blend`` file is read by Blender in a worker process
+        (:func:`pipeline.scene.blend.read_blend_mesh`: the object's world transform and modifiers applied).
     unit_m : float
         Length of one file unit in metres (1000 for kilometres).
     diameter_m : float or None
         Volume-equivalent diameter to scale to; None keeps the file's size.
+    object_name : str, optional
+        The mesh object of a ``.blend`` file.
     """
+    from .blend import is_blend_path, read_blend_mesh
+
+    if is_blend_path(path):
+        vertices, faces = read_blend_mesh(path, object_name)
+        return shape_from_arrays(vertices, faces, f"{Path(path).name} object {object_name!r}", unit_m, diameter_m)
     import trimesh
 
     loaded = trimesh.load(str(path), force="mesh", process=False)
     if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
         raise ValueError(f"{Path(path).name}: no triangle mesh found")
-    notes = [f"imported {Path(path).name}: {len(loaded.vertices)} vertices, {len(loaded.faces)} faces"]
-    problem = mesh_problem(np.asarray(loaded.vertices, dtype=np.float64), np.asarray(loaded.faces))
+    return shape_from_arrays(np.asarray(loaded.vertices, dtype=np.float64), np.asarray(loaded.faces),
+                             Path(path).name, unit_m, diameter_m)
+
+
+def shape_from_arrays(vertices: np.ndarray, faces: np.ndarray, label: str, unit_m: float,
+                      diameter_m: float | None) -> TruthShape:
+    """The truth shape of an imported triangle mesh: checked, repaired, in metres, centred and scaled.
+
+    The one path every imported mesh takes (OBJ and the other trimesh formats, and .blend objects),
+    so they give the same truth-mesh products.
+    """
+    vertices = np.asarray(vertices, dtype=np.float64)
+    notes = [f"imported {label}: {len(vertices)} vertices, {len(faces)} faces"]
+    problem = mesh_problem(vertices, np.asarray(faces))
     if problem:
-        raise ValueError(f"{Path(path).name}: {problem}")
-    v, f = repair(np.asarray(loaded.vertices, dtype=np.float64) * unit_m, np.asarray(loaded.faces), notes)
+        raise ValueError(f"{label}: {problem}")
+    v, f = repair(vertices * unit_m, np.asarray(faces), notes)
     shape = TruthShape(v, f, notes)
     if diameter_m is None:
         diameter_m = 2.0 * shape.volume_equivalent_radius
@@ -335,4 +356,4 @@ def build_truth(body, project_dir: Path, gsd_at_ca_m: float) -> TruthShape:
     if not source.is_file():
         raise FileNotFoundError(f"body.shape_file: {source.name} not found beside the project")
     unit = 1000.0 if (body.shape != "file" or body.shape_unit == "km") else 1.0
-    return load_shape(source, unit, body.diameter)
+    return load_shape(source, unit, body.diameter, getattr(body, "shape_object", None))

@@ -57,6 +57,19 @@ def truth_mesh(entry):
     return read_ply(entry.file(TRUTH))
 
 
+def body_params(body, exclude: tuple[str, ...]) -> dict:
+    """Key parameters of the body section; ``shape_object`` only when set.
+
+    The file's content is in the key through its hash (:meth:`SceneStage.input_files`), the object
+    read from a .blend file through ``shape_object``; a project without it keeps the keys it had
+    before the field existed, so no cached scene is recomputed for nothing.
+    """
+    params = section_params(body, exclude=exclude)
+    if params.get("shape_object") is None:
+        params.pop("shape_object", None)
+    return params
+
+
 class SceneStage(Stage):
     """Orbit propagation, fly-by geometry, sampling, rotation, pointing, truth shape and stars."""
 
@@ -82,7 +95,7 @@ class SceneStage(Stage):
         return {
             **geometry,
             "sampling": section_params(model.sampling),
-            "body": section_params(model.body, exclude=("albedo", "albedo_convention", "reflectance", "shape_file")),
+            "body": body_params(model.body, ("albedo", "albedo_convention", "reflectance", "shape_file")),
             "pointing": section_params(model.pointing),
             "stars": section_params(model.stars),
             "instrument": {k: inst[k] for k in ("width", "height", "pixel_pitch", "focal_length", "aperture",
@@ -116,9 +129,8 @@ class SceneStage(Stage):
         body = ctx.model.body
         source = shape_source(body, ctx.project.directory)
         level = subdivisions_for(body.diameter, gsd_m, body.max_faces)[0] if source is None else None
-        params = section_params(body, exclude=("albedo", "albedo_convention", "reflectance", "shape_file",
-                                               "pole_ra", "pole_dec", "prime_meridian", "rotation_period",
-                                               "rotation_epoch"))
+        params = body_params(body, ("albedo", "albedo_convention", "reflectance", "shape_file",
+                                    "pole_ra", "pole_dec", "prime_meridian", "rotation_period", "rotation_epoch"))
         key = stage_key("truth", TRUTH_VERSION, {"body": params, "level": level}, {}, dict(ctx.inputs))
         entry = ctx.cache.get(key)
         if entry is None:
