@@ -195,9 +195,11 @@ def cmd_validate(args) -> int:
     if m.scene.kind == "flyby":
         print(f"  encounter: {m.encounter.distance:.6g} m at {m.encounter.speed:.6g} m/s, {m.encounter.date.text}")
         print(f"  sampling: {m.sampling.frames} frames over {m.sampling.duration:.6g} s ({m.sampling.mode})")
+    elif m.scene.kind == "states":
+        print(f"  scene: {m.sampling.frames} frames from given states, first at {m.scene.states[0].epoch.text}")
     else:
-        print(f"  scene: {m.sampling.frames} frames from given states ({m.scene.kind}), "
-              f"first at {m.scene.states[0].epoch.text}")
+        print(f"  scene: {m.sampling.frames} frames over {m.sampling.duration:.6g} s around {m.scene.epoch.text}, "
+              f"states from {m.scene.sc_oem} and {m.scene.body_oem}")
     print(f"  instrument: {m.instrument.width}x{m.instrument.height} px, f = {m.instrument.focal_length:.6g} m")
     print(f"  results: {project.output_dir}")
     for note in project.migrations:
@@ -258,6 +260,10 @@ def cmd_cache(args) -> int:
             return EXIT_STAGE_FAILED
         return EXIT_OK
     stats = cache.gc(dry_run=args.dry_run)
+    if stats.get("no_lock"):
+        print(f"sispo: cache {cache.root}: cannot lock gc.lock ({stats['no_lock']}), so running runs cannot be seen; "
+              "nothing removed", file=sys.stderr)
+        return EXIT_STAGE_FAILED
     if stats.get("busy"):
         print(f"sispo: cache {cache.root} is in use by a running batch or GUI run; nothing removed (run gc when it "
               "ends)", file=sys.stderr)
@@ -273,7 +279,8 @@ def cmd_examples(args) -> int:
 
     from .resources import resource_dir
 
-    sources = sorted(resource_dir("examples").glob("*.sispo"))
+    # the projects, and the CCSDS files and SPICE kernels the OEM and SPICE examples read beside them
+    sources = sorted(p for pattern in ("*.sispo", "*.oem", "*.aem", "*.tm", "*.bsp", "*.bc", "*.tsc", "*.tf") for p in resource_dir("examples").glob(pattern))
     if not sources:
         print(f"sispo: error: no example projects found in {resource_dir('examples')}", file=sys.stderr)
         return EXIT_INVALID
