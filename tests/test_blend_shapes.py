@@ -21,7 +21,7 @@ import pytest
 from pipeline import cli
 from pipeline.project import load_project
 from pipeline.scene.blend import BlendError, read_blend_mesh
-from pipeline.scene.shapes import build_truth
+from pipeline.scene.shapes import TruthShape, build_truth, load_shape, write_ply
 from pipeline.stage import compute_key
 from pipeline.stages.scene import SceneStage
 
@@ -174,3 +174,17 @@ def test_shape_object_only_for_blend_files(quick_copy, tmp_path, capsys):
     code = cli.main(["--batch", str(quick_copy), "--cache", str(tmp_path / "c"), "-q"])
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and "only for a .blend" in err[0], err
+
+
+def test_scene_stage_writes_the_same_truth_mesh_as_for_the_same_mesh_in_a_ply(quick_copy, blend_file, tmp_path):
+    """The .blend path ends where an ordinary mesh file's does: the same truth.ply, byte for byte."""
+    project = load_project(blend_project(quick_copy, blend_file, "Rock"))
+    assert cli.main(["--batch", str(quick_copy), "--stages", "scene", "--cache", str(tmp_path / "c"),
+                     "--out", str(tmp_path / "out"), "-q"]) == 0
+    produced = (tmp_path / "out" / "stages" / "scene" / "truth.ply").read_bytes()
+    vertices, faces = read_blend_mesh(blend_file, "Rock")  # the world mesh, written as an ordinary file
+    write_ply(TruthShape(vertices, faces, []), tmp_path / "rock.ply")
+    body = project.model.body
+    write_ply(load_shape(tmp_path / "rock.ply", 1000.0 if body.shape_unit == "km" else 1.0, body.diameter),
+              tmp_path / "expected.ply")
+    assert produced == (tmp_path / "expected.ply").read_bytes()
