@@ -25,6 +25,7 @@ FRAMES_CSV = "frames.csv"
 TRUTH = "truth.ply"
 STARS = "stars.npz"
 TRAJECTORY = "trajectory.oem"
+ATTITUDE = "attitude.aem"
 SCENE_JSON = "scene.json"
 OEM_OBJECT_NAME = "SPACECRAFT"  # with OBJECT_ID = SISPO-SC; the project's name is cosmetic (not in the key)
 
@@ -57,12 +58,25 @@ def truth_mesh(entry):
     return read_ply(entry.file(TRUTH))
 
 
+def body_params(body, exclude: tuple[str, ...]) -> dict:
+    """Key parameters of the body section; ``shape_object`` only when set.
+
+    The file's content is in the key through its hash (:meth:`SceneStage.input_files`), the object
+    read from a .blend file through ``shape_object``; a project without it keeps the keys it had
+    before the field existed, so no cached scene is recomputed for nothing.
+    """
+    params = section_params(body, exclude=exclude)
+    if params.get("shape_object") is None:
+        params.pop("shape_object", None)
+    return params
+
+
 class SceneStage(Stage):
     """Orbit propagation, fly-by geometry, sampling, rotation, pointing, truth shape and stars."""
 
     name = "scene"
     title = "Scene geometry"
-    STAGE_VERSION = 4  # 4: trajectory.oem without project name and wall-clock date
+    STAGE_VERSION = 5  # 5: attitude.aem (the camera attitude, CCSDS AEM); 4: trajectory.oem without project name
     depends_on = ()
     outputs = {
         FRAMES: "float64 per-frame arrays, keys in pipeline.scene.compute.COLUMNS (SI, body-fixed and ICRF)",
@@ -71,6 +85,7 @@ class SceneStage(Stage):
         STARS: "stars in view per frame (frame, source_id, u, v, g, v_mag); only when stars are enabled; "
                "synthetic faint stars have ids below -1e15 and g = NaN",
         TRAJECTORY: "CCSDS OEM 2.0 of the spacecraft (heliocentric ICRF, TDB)",
+        ATTITUDE: "CCSDS AEM 1.0 of the camera as simulated (ICRF -> camera, OpenCV axes, pointing errors applied, TDB)",
         SCENE_JSON: "column documentation and encounter facts",
     }
 
@@ -82,7 +97,7 @@ class SceneStage(Stage):
         return {
             **geometry,
             "sampling": section_params(model.sampling),
-            "body": section_params(model.body, exclude=("albedo", "albedo_convention", "reflectance", "shape_file")),
+            "body": body_params(model.body, ("albedo", "albedo_convention", "reflectance", "shape_file")),
             "pointing": section_params(model.pointing),
             "stars": section_params(model.stars),
             "instrument": {k: inst[k] for k in ("width", "height", "pixel_pitch", "focal_length", "aperture",
@@ -124,9 +139,8 @@ class SceneStage(Stage):
         body = ctx.model.body
         source = shape_source(body, ctx.project.directory)
         level = subdivisions_for(body.diameter, gsd_m, body.max_faces)[0] if source is None else None
-        params = section_params(body, exclude=("albedo", "albedo_convention", "reflectance", "shape_file",
-                                               "pole_ra", "pole_dec", "prime_meridian", "rotation_period",
-                                               "rotation_epoch"))
+        params = body_params(body, ("albedo", "albedo_convention", "reflectance", "shape_file",
+                                    "pole_ra", "pole_dec", "prime_meridian", "rotation_period", "rotation_epoch"))
         key = stage_key("truth", TRUTH_VERSION, {"body": params, "level": level}, {}, dict(ctx.inputs))
         entry = ctx.cache.get(key)
         if entry is None:
@@ -203,6 +217,7 @@ class SceneStage(Stage):
         import numpy as np
 
         from ..scene.compute import COLUMNS, build_scene
+        from ..scene.ccsds import aem_text
         from ..scene.oem import oem_text
         from ..timescales import astropy_time
 
@@ -223,6 +238,8 @@ class SceneStage(Stage):
         # creation date is the first state's epoch, and the run's manifest.json says when it ran
         (folder / TRAJECTORY).write_text(oem_text(OEM_OBJECT_NAME, list(t.isot), a["sc_r_m"], a["sc_v_mps"],
                                                   creation_date=utc[0][:19]))
+        (folder / ATTITUDE).write_text(aem_text(OEM_OBJECT_NAME, "CAMERA_OPENCV", list(t.isot), a["R_cam_from_icrf"],
+                                                creation_date=utc[0][:19]))
         ctx.token.check()
         facts.update(self._truth(ctx, float(a["gsd_m"].min()), folder))
         if facts["truth_max_radius_m"] >= facts["closest_approach_m"]:
