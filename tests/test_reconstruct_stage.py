@@ -73,18 +73,22 @@ def test_scores_are_finite_and_within_loose_bounds(flyby):
     # the exact-pose triangulation as it is (the bound): sparse median a few pixels (GSD 3.45 m = 0.9 % R)
     assert ev["scores"]["bound"]["model"] == "known_poses"
     assert ev["scores"]["bound"]["sparse"]["accuracy_median_pct_R"] < 5.0
-    # its mission placement is by its cameras against the [navigation] knowledge: the cameras then carry
-    # the orbit-determination offset the knowledge was given, and nothing of the truth
     from pipeline.project import load_project
-    from pipeline.scene.navigation import knowledge
-    from pipeline.stages.scene import FRAMES
 
     nav = load_project(folder / "flyby.sispo").model.navigation
-    assert nav.enabled
-    with np.load(folder / "out" / "stages" / "scene" / FRAMES) as arrays:
-        offset = float(np.mean(knowledge(dict(arrays), nav).position_error_m))
-    assert offset > 100.0 and known["cameras"]["position_error_m_mean"] == pytest.approx(offset, rel=0.05)
-    assert known["alignment"]["scale"] == pytest.approx(1.0, abs=1e-6)
+    if nav.enabled:
+        # placed by its cameras against the [navigation] knowledge: the cameras then carry the
+        # orbit-determination offset the knowledge was given, and nothing of the truth
+        from pipeline.scene.navigation import knowledge
+        from pipeline.stages.scene import FRAMES
+
+        with np.load(folder / "out" / "stages" / "scene" / FRAMES) as arrays:
+            offset = float(np.mean(knowledge(dict(arrays), nav).position_error_m))
+        assert offset > 100.0 and known["cameras"]["position_error_m_mean"] == pytest.approx(offset, rel=0.05)
+        assert known["alignment"]["scale"] == pytest.approx(1.0, abs=1e-6)
+    else:  # placed against the simulated poses: its own are those, so the placement is the identity
+        assert known["alignment"]["scale"] == pytest.approx(1.0, abs=1e-9)
+        assert known["cameras"]["position_error_m_max"] < 1e-6
     mesh = ev["metrics"]
     assert 0.0 <= mesh["completeness_observed"] <= 1.0 and 0.0 <= mesh["fscore"] <= 1.0
     assert math.isfinite(mesh["accuracy_median_m"]) and ev["observed_fraction"] > 0.1
@@ -155,9 +159,6 @@ def test_spatial_matching_priors_and_perturbed_known_poses(flyby, tmp_path):
     shutil.copy(path, variant)
     replace_line(variant, "[reconstruction]", '[reconstruction]\nmatcher = "spatial"\npose_position_error = "5 m"')
     replace_line(variant, 'mappers = ["incremental", "prior", "known_poses"]', 'mappers = ["prior", "known_poses"]')
-    # the pose error model alone: without [navigation] the mission placement is against the simulated
-    # poses (with it, the cameras would carry the knowledge's ~850 m OD offset, tested above)
-    replace_line(variant, "[navigation]", "[navigation]\nenabled = false")
     outcome = run_batch(variant, cache_dir=folder / "cache", out_dir=tmp_path / "out")
     assert outcome.status == "ok", outcome.runs[0].error
     rec = _result(outcome, "reconstruct")
