@@ -29,6 +29,8 @@ def flyby(tmp_path_factory):
     # images-only SfM and SGBM (the navigation mapper and PatchMatch have their own tests)
     replace_line(path, '# mappers: with the [navigation]', 'mappers = ["incremental", "prior", "known_poses"]\n#')
     replace_line(path, 'dense = "patchmatch"', 'dense = "sgbm"')
+    # no navigation knowledge: the mission score places the model by the simulated poses
+    replace_line(path, "[navigation]\n", "[navigation]\nenabled = false\n")
     replace_line(path, "rd = [", "rd_unused = [")
     text = path.read_text()
     start = text.index("rd_unused = [")
@@ -68,14 +70,25 @@ def test_scores_are_finite_and_within_loose_bounds(flyby):
     for cand in ev["candidates"].values():
         assert all(math.isfinite(v) for v in cand["metrics"].values())
     known = ev["candidates"]["known_poses"]
-    # the simulated poses themselves: alignment is the identity and cameras have no error
-    assert known["alignment"]["scale"] == pytest.approx(1.0, abs=1e-9)
-    assert known["cameras"]["position_error_m_max"] < 1e-6
-    # sparse points from exact poses: the median error is a few pixels (GSD 3.45 m = 0.9 % R here)
-    assert known["metrics"]["accuracy_median_pct_R"] < 5.0
+    # the exact-pose triangulation as it is (the bound): sparse median a few pixels (GSD 3.45 m = 0.9 % R)
+    assert ev["scores"]["bound"]["model"] == "known_poses"
+    assert ev["scores"]["bound"]["sparse"]["accuracy_median_pct_R"] < 5.0
+    # its mission placement is by its cameras against the [navigation] knowledge: the cameras then carry
+    # the orbit-determination offset the knowledge was given, and nothing of the truth
+    from pipeline.project import load_project
+    from pipeline.scene.navigation import knowledge
+    from pipeline.stages.scene import FRAMES
+
+    nav = load_project(folder / "flyby.sispo").model.navigation
+    assert nav.enabled
+    with np.load(folder / "out" / "stages" / "scene" / FRAMES) as arrays:
+        offset = float(np.mean(knowledge(dict(arrays), nav).position_error_m))
+    assert offset > 100.0 and known["cameras"]["position_error_m_mean"] == pytest.approx(offset, rel=0.05)
+    assert known["alignment"]["scale"] == pytest.approx(1.0, abs=1e-6)
     mesh = ev["metrics"]
     assert 0.0 <= mesh["completeness_observed"] <= 1.0 and 0.0 <= mesh["fscore"] <= 1.0
-    assert mesh["accuracy_median_pct_R"] < 50.0 and ev["observed_fraction"] > 0.1
+    assert math.isfinite(mesh["accuracy_median_m"]) and ev["observed_fraction"] > 0.1
+    assert ev["scores"]["shape"]["mesh"]["accuracy_median_pct_R"] < 50.0
     out = folder / "out" / "stages" / "evaluate"
     header = (out / "recon_error.ply").read_bytes()[:400]
     assert b"property float error_m" in header
@@ -142,6 +155,9 @@ def test_spatial_matching_priors_and_perturbed_known_poses(flyby, tmp_path):
     shutil.copy(path, variant)
     replace_line(variant, "[reconstruction]", '[reconstruction]\nmatcher = "spatial"\npose_position_error = "5 m"')
     replace_line(variant, 'mappers = ["incremental", "prior", "known_poses"]', 'mappers = ["prior", "known_poses"]')
+    # the pose error model alone: without [navigation] the mission placement is against the simulated
+    # poses (with it, the cameras would carry the knowledge's ~850 m OD offset, tested above)
+    replace_line(variant, "[navigation]", "[navigation]\nenabled = false")
     outcome = run_batch(variant, cache_dir=folder / "cache", out_dir=tmp_path / "out")
     assert outcome.status == "ok", outcome.runs[0].error
     rec = _result(outcome, "reconstruct")
@@ -166,6 +182,7 @@ def test_study_report_shows_reconstruction_against_data_volume(flyby, tmp_path):
     assert outcome.status == "ok" and len(outcome.runs) == 2
     html = (tmp_path / "out" / "report.html").read_text()
     assert "Reconstruction against data volume" in html and "accuracy median [% R]" in html
+    assert "compared on the <b>mission</b> score" in html and "scored model" in html
 
 
 def test_a_forced_rerun_reproduces_the_reconstruction(flyby, tmp_path):
