@@ -24,9 +24,13 @@ def test_didymos_report_shows_the_error_coloured_mesh_and_the_metric_table(tmp_p
     summary = json.loads((tmp_path / "o" / "summary.json").read_text())["stages"]
     rec, ev = summary["reconstruct"], summary["evaluate"]
     assert rec["frames"] == 120 and rec["chosen"] is not None and rec["mesh_faces"] > 1000
-    mesh = ev["mesh"]
-    assert np.isfinite(mesh["accuracy_median_m"]) and 0 < mesh["accuracy_median_pct_R"] < 5.0
-    assert 0.0 < mesh["completeness_observed"] <= 1.0 and 0.0 < mesh["fscore"] <= 1.0
+    # the headline (mission) score is placed by the 1 km navigation knowledge, so its size is that of
+    # the OD offset; the shape score (rigid fit to the truth) is the one that measures the reconstruction
+    mesh, shape = ev["mesh"], ev["scores"]["shape"]["mesh"]
+    assert ev["scored_model"] == "mission" and np.isfinite(mesh["accuracy_median_m"])
+    assert 0.0 <= mesh["fscore"] <= 1.0
+    assert 0 < shape["accuracy_median_pct_R"] < 5.0
+    assert 0.0 < shape["completeness_observed"] <= 1.0 and 0.0 < shape["fscore"] <= 1.0
     html = (tmp_path / "o" / "report.html").read_text()
     section = html[html.index("Evaluation against the truth"):]
     assert "accuracy median [m] (% R)" in section and "completeness observed [%]" in section
