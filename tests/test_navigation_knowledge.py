@@ -17,7 +17,9 @@ EXAMPLE = Path(__file__).resolve().parents[1] / "resources" / "examples" / "quic
 
 
 def _project(nav: dict | None):
+    """quick.sispo with its [navigation] table replaced by ``nav`` (None: no table at all)."""
     raw = tomllib.loads(EXAMPLE.read_text("utf-8"))
+    raw.pop("navigation", None)
     if nav is not None:
         raw["navigation"] = nav
     return project_from_raw(copy.deepcopy(raw), EXAMPLE)
