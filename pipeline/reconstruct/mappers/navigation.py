@@ -80,17 +80,24 @@ def rotation_prior(R_known: np.ndarray, sigma: float, with_bias: bool):
             if jacobians is not None:
                 if jacobians[0] is not None:
                     J = np.zeros((3, 7))
-                    h = 1e-7
-                    for k in range(4):
-                        e = np.zeros(4)
-                        e[k] = h
-                        J[:, k] = (self._value(q + e, b) - self._value(q - e, b)) / (2 * h)
+                    J[:, :4] = _quaternion_jacobian(lambda qq: self._value(qq, b), q)
                     jacobians[0][:] = J.ravel()
                 if with_bias and jacobians[1] is not None:
                     jacobians[1][:] = (-np.eye(3) / sigma).ravel()
             return True
 
     return RotationPrior()
+
+
+def _quaternion_jacobian(f, q: np.ndarray, h: float = 1e-7) -> np.ndarray:
+    """Central differences of the 3-vector ``f(q)`` over the four quaternion components (3 x 4): the one
+    numerical derivative both prior terms need (their translation parts are analytic)."""
+    J = np.zeros((3, 4))
+    for k in range(4):
+        e = np.zeros(4)
+        e[k] = h
+        J[:, k] = (f(q + e) - f(q - e)) / (2 * h)
+    return J
 
 
 def centre_prior(c_known: np.ndarray, sigma: float):
@@ -110,11 +117,7 @@ def centre_prior(c_known: np.ndarray, sigma: float):
             if jacobians is not None:
                 if jacobians[0] is not None:
                     J = np.zeros((3, 7))
-                    h = 1e-7
-                    for k in range(4):
-                        e = np.zeros(4)
-                        e[k] = h
-                        J[:, k] = (centre(q + e) - centre(q - e)) / (2 * h * sigma)
+                    J[:, :4] = _quaternion_jacobian(centre, q) / sigma
                     J[:, 4:] = -_rotation(q).T / sigma
                     jacobians[0][:] = J.ravel()
                 if jacobians[1] is not None:
