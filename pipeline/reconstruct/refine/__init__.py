@@ -1,0 +1,1 @@
+"""Refinement of the reconstructed mesh after stereo: :mod:`.shading` (multi-image photoclinometry)."""
