@@ -394,6 +394,39 @@ class Sensor(Section):
         return self
 
 
+class Jet(Section):
+    """A cone of extra dust density from a surface source, fixed on the rotating nucleus."""
+
+    latitude: Latitude = Field("0 deg", title="Latitude", description="Planetocentric latitude of the source [rad].")
+    longitude: Angle = Field("0 deg", title="Longitude", description="East longitude of the source [rad].")
+    opening_angle: quantity("angle", gt=0.0, le=math.pi) = Field(
+        "30 deg", title="Opening angle", description="Full apex angle of the cone [rad].")
+    strength: number(gt=0, le=1e3) = Field(
+        0.2, title="Strength", description="Dust production in the cone relative to the isotropic coma's.")
+
+
+class Coma(Section):
+    """Dust coma and jets added to the rendered radiance (pipeline/render/coma.py, docs/render.md).
+
+    The coma is optically thin, steady state (density ~ 1/r^2, brightness ~ 1/rho), set by Afrho
+    (A'Hearn et al. 1984, AJ 89, 579) at the scene's heliocentric distance; the nucleus shadows it and is
+    dimmed by it.
+    """
+
+    enabled: bool = Field(False, title="Coma", description="Add a dust coma (and jets) in the compose stage.")
+    afrho: quantity("length", gt=0.0, sane=(1e-4, 1e4, "Afrho from 0.1 mm to 10 km (active comets: 0.1 - 100 m)")) = Field(
+        "10 m", title="Afρ", description="A(0 deg)f rho [m] at the observation's heliocentric distance (A'Hearn 1984).")
+    dust_albedo: number(gt=0, le=1) = Field(
+        0.04, title="Dust albedo", description="Geometric albedo p of the grains (A = 4p): sets the optical depth.")
+    phase_function: Literal["none", "henyey_greenstein"] = Field(
+        "none", title="Phase function", description="Dust phase function, normalised to 0 deg phase.")
+    hg_g: number(ge=-0.99, le=0.99) = Field(
+        0.5, title="HG asymmetry g", description="Henyey-Greenstein asymmetry (> 0: forward scattering).")
+    jets: list[Jet] = Field(default_factory=list, title="Jets", description="Jets rotating with the nucleus.")
+    jet_samples: integer(ge=8, le=4096) = Field(
+        128, title="Jet samples", description="Ray-march samples per pixel through the jets.")
+
+
 class RateDistortion(Section):
     """One codec measured at several levels for rate-distortion curves."""
 
@@ -569,6 +602,7 @@ class ProjectModel(Section):
     render: Render = Render()
     stars: Stars = Stars()
     sensor: Sensor = Sensor()
+    coma: Coma = Coma()
     compression: Compression = Compression()
     reconstruction: Reconstruction = Reconstruction()
     navigation: Navigation = Navigation()

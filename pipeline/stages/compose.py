@@ -13,7 +13,7 @@ from pathlib import Path
 from .. import report as rep
 from ..stage import Stage, StageContext, section_params
 from .render import FRAME_EXR, rendered_frame
-from .scene import frame_arrays, star_table
+from .scene import frame_arrays, star_table, truth_mesh
 
 SCIENCE = "science.png"
 EXPECTED = "expected_e.exr"
@@ -42,7 +42,9 @@ class ComposeStage(Stage):
         inst = section_params(model.instrument)
         return {"sensor": section_params(model.sensor, exclude=("psf_kernel_file",)), "instrument": inst,
                 "exposure": model.sampling.exposure, "previews": model.output.previews,
-                "infobox": model.output.infobox}
+                "infobox": model.output.infobox,
+                # only when on: a project without a coma keeps its keys (and byte-identical products)
+                **({"coma": section_params(model.coma)} if model.coma.enabled else {})}
 
     def input_files(self, project) -> dict[str, Path]:
         """A user PSF kernel enters the key by content."""
@@ -58,7 +60,8 @@ class ComposeStage(Stage):
     def prepare(self, ctx: StageContext) -> dict:
         """The scene arrays, stars and PSF kernel, loaded once per run (shared by the frames)."""
         scene = ctx.upstream["scene"]
-        return {"arrays": frame_arrays(scene), "stars": star_table(scene), "kernel": self._kernel(ctx)}
+        return {"arrays": frame_arrays(scene), "stars": star_table(scene), "kernel": self._kernel(ctx),
+                "mesh": truth_mesh(scene) if ctx.model.coma.enabled else None}  # the coma's cut at the surface
 
     def run_item(self, ctx: StageContext, item: str, folder: Path) -> dict:
         import cv2
@@ -75,6 +78,11 @@ class ComposeStage(Stage):
         a = data["arrays"]
         render_entry = ctx.upstream["render"].item(item)
         radiance, alpha = rendered_frame(render_entry, inst)
+        coma = {}
+        if m.coma.enabled:  # nucleus radiance -> coma (this) -> optics -> sensor; docs/render.md
+            from ..render.coma import apply_coma
+
+            radiance, coma = apply_coma(radiance, alpha, m, a, k, data["mesh"], render_entry.result.get("crop"))
         sun_distance = float(np.linalg.norm(a["body_r_m"][k]))
         rate_per_l = math.pi * pixel_reference_flux(sun_distance, inst) * inst.quantum_efficiency
         body_rate = radiance.astype(np.float64) * rate_per_l  # e-/s per pixel
@@ -87,6 +95,7 @@ class ComposeStage(Stage):
         # the body is zero outside the render window: convolve that window only (same values, ~7x less work
         # at closest approach, far more for a distant body)
         window = render_entry.result.get("crop") or (None if radiance.any() else (0, 0, 0, 0))
+        window = None if coma else window  # the coma fills the frame
         if sensor.psf == "gaussian":
             expected = convolve_window(body_rate * exposure, psf_kernel(sigma), window)
         elif kernel is not None:
@@ -94,7 +103,7 @@ class ComposeStage(Stage):
         else:
             expected = body_rate * exposure
         points = np.zeros_like(expected) if kernel is not None else None  # point sources, blurred once by the kernel
-        result: dict = {"exposure_s": exposure}
+        result: dict = {"exposure_s": exposure, **coma}
         samples = render_entry.result.get("samples", ctx.upstream["render"].result.get("samples"))
         if samples and peak_rate_known(body_rate):
             from ..render.job import expected_peak_electrons, render_noise_ratio
@@ -180,7 +189,8 @@ class ComposeStage(Stage):
                 "render_noise_ratio_median": sorted(ratios)[len(ratios) // 2] if ratios else None,
                 "render_noise_ratio_peak_max": max(peaks) if peaks else None,
                 "render_noise_target": m.render.noise_fraction if m.render.samples == "auto" else None,
-                "stars_drawn_mean": sum(r.get("stars_drawn", 0) for r in results) / len(results)}
+                "stars_drawn_mean": sum(r.get("stars_drawn", 0) for r in results) / len(results),
+                **(_coma_summary(results) if m.coma.enabled else {})}
 
     def report(self, ctx: StageContext, entry) -> list[tuple[str, str]]:
         from ..render.compose_report import calibrated_vs_raw
@@ -194,6 +204,10 @@ class ComposeStage(Stage):
                 ["render noise / shot noise", _ratio_text(r, ctx.model.sensor.exposure_mode == "auto")],
                 ["ADC", f"{r['bit_depth']} bit, max {r['max_adu']} ADU, {r['saturated_frames']} frames with saturated pixels"],
                 ["stars drawn", f"{r['stars_drawn_mean']:.1f} per frame on average"]]
+        if ctx.model.coma.enabled:  # what the coma added and its measured cost per frame
+            from ..render.coma import report_text
+
+            rows.append(["dust coma", report_text(ctx.model.coma, r)])
         html = rep.table(["quantity", "value"], rows)
         inst, names = ctx.model.instrument, entry.item_names()
         if names:
@@ -207,6 +221,12 @@ class ComposeStage(Stage):
                                                   read_exr_layer(item.file(EXPECTED), "Y"), name, inst,
                                                   ctx.model.sensor), "calibrated vs raw")
         return [(self.title, html)]
+
+
+def _coma_summary(results):
+    from ..render.coma import coma_summary
+
+    return coma_summary(results)
 
 
 def peak_rate_known(body_rate) -> bool:
