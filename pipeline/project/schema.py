@@ -489,7 +489,64 @@ class Reconstruction(Section):
     poisson_depth: Optional[integer(ge=5, le=14)] = Field(
         None, description="Octree depth of the Poisson reconstruction; default: cells of about two point spacings.")
     mesh_max_faces: integer(ge=1000, le=50_000_000) = Field(200_000, description="Mesh decimated (QEM) above this.")
+    intrinsics: Literal["known", "estimate"] = Field(
+        "known", title="Camera intrinsics", description="'known': the camera (and the [optics] distortion, as "
+        "COLMAP's OPENCV/FULL_OPENCV camera) is given and fixed; 'estimate': the distortion coefficients are "
+        "refined by bundle adjustment from zero.")
     seed: integer(ge=0) = 0
+
+
+class Optics(Section):
+    """Camera optics applied to the rendered radiance in the compose stage (pipeline/render/optics.py).
+
+    Off by default: with ``enabled = false`` the compose products and cache keys are those of a project
+    without the section. Distortion is COLMAP's OPENCV model (FULL_OPENCV with k3), on normalised pinhole
+    coordinates x = (u - cx) / f.
+    """
+
+    enabled: bool = Field(False, title="Camera optics", description="Apply the optics below to every frame.")
+    k1: number(ge=-10, le=10) = Field(0.0, title="Radial k1", description="Brown-Conrady radial coefficient of r^2 "
+                                    "(negative: barrel).")
+    k2: number(ge=-100, le=100) = Field(0.0, title="Radial k2", description="Radial coefficient of r^4.")
+    k3: number(ge=-1000, le=1000) = Field(0.0, title="Radial k3", description="Radial coefficient of r^6 (non-zero: "
+                                        "the reconstruction uses COLMAP's FULL_OPENCV camera).")
+    p1: number(ge=-0.1, le=0.1) = Field(0.0, title="Tangential p1", description="Decentring coefficient p1.")
+    p2: number(ge=-0.1, le=0.1) = Field(0.0, title="Tangential p2", description="Decentring coefficient p2.")
+    vignetting: Literal["none", "cos4", "profile"] = Field(
+        "none", title="Vignetting", description="'cos4': the cos^4 law of the field angle; 'profile': the table "
+        "vignetting_profile.")
+    vignetting_profile: list[tuple[Angle, number(ge=0, le=1)]] = Field(
+        default_factory=list, title="Vignetting profile", description="Measured relative illumination: "
+        "[[field angle, value], ...] in increasing angle (linear between rows, held beyond).")
+    psf_centre_sigma: quantity("pixels", ge=0, le=50) = Field(
+        "0 px", title="Field PSF sigma (centre)", description="Gaussian defocus/field blur on axis [px], in "
+        "quadrature with the sensor's diffraction PSF.")
+    psf_edge_sigma: quantity("pixels", ge=0, le=50) = Field(
+        "0 px", title="Field PSF sigma (corner)", description="Gaussian field blur at the frame corner [px].")
+    psf_exponent: number(gt=0, le=8) = Field(
+        2.0, title="Field PSF radial law", description="sigma(r) = centre + (corner - centre) (r / r_corner)^n.")
+    glare: bool = Field(False, title="Veiling glare", description="Stray sunlight: a veil set by the point source "
+                        "transmittance PST(theta_sun) = glare_pst (glare_reference_angle / theta_sun)^glare_slope.")
+    glare_pst: number(ge=0, le=1) = Field(1e-6, title="Glare PST", description="Point source transmittance at the "
+                                          "reference angle (focal-plane irradiance / solar irradiance).")
+    glare_reference_angle: quantity("angle", gt=0) = Field(
+        "10 deg", title="Glare reference angle", description="Sun off-axis angle at which glare_pst holds [rad].")
+    glare_slope: number(ge=0, le=6) = Field(2.0, title="Glare slope", description="Harvey power-law slope s of "
+                                            "the PST (2-3 for polished optics).")
+    glare_exclusion_angle: quantity("angle", gt=0, le=math.pi) = Field(
+        "40 deg", title="Glare exclusion angle", description="Sun farther off axis than this: behind the baffle, "
+                                                             "no glare [rad].")
+    glare_gradient: number(ge=0, le=1) = Field(0.5, title="Glare gradient", description="Veil brighter by this "
+                                               "fraction at the frame edge nearest the Sun (dimmer opposite).")
+
+    @model_validator(mode="after")
+    def _profile_given(self) -> "Optics":
+        if self.vignetting == "profile":
+            angles = [a for a, _ in self.vignetting_profile]
+            if len(angles) < 2 or any(b <= a for a, b in zip(angles, angles[1:])):
+                raise ValueError("optics.vignetting_profile: expected at least 2 rows [angle, value] in increasing "
+                                 "angle when vignetting = 'profile'")
+        return self
 
 
 NAVIGATION_MAPPERS = ("navigation", "known_poses")
@@ -572,6 +629,7 @@ class ProjectModel(Section):
     compression: Compression = Compression()
     reconstruction: Reconstruction = Reconstruction()
     navigation: Navigation = Navigation()
+    optics: Optics = Optics()
     evaluation: Evaluation = Evaluation()
     output: Output = Output()
     study: Study = Study()
@@ -619,6 +677,14 @@ class ProjectModel(Section):
         elif self.scene.kind == "states" and self.sampling.frames != len(self.scene.states):
             raise ValueError(f"sampling.frames = {self.sampling.frames}: an explicit-state scene has one frame per "
                              f"state ({len(self.scene.states)})")
+        return self
+
+    @model_validator(mode="after")
+    def _optics_distortion_invertible(self) -> "ProjectModel":
+        if self.optics.enabled:  # a folding distortion is refused here, not in a run
+            from ..render.optics import Lens, check_monotonic
+
+            check_monotonic(Lens.from_model(self))
         return self
 
     @model_validator(mode="after")

@@ -42,7 +42,9 @@ class ComposeStage(Stage):
         inst = section_params(model.instrument)
         return {"sensor": section_params(model.sensor, exclude=("psf_kernel_file",)), "instrument": inst,
                 "exposure": model.sampling.exposure, "previews": model.output.previews,
-                "infobox": model.output.infobox}
+                "infobox": model.output.infobox,
+                # only when on: a project without optics keeps its keys (and its products, byte for byte)
+                **({"optics": section_params(model.optics)} if model.optics.enabled else {})}
 
     def input_files(self, project) -> dict[str, Path]:
         """A user PSF kernel enters the key by content."""
@@ -58,7 +60,10 @@ class ComposeStage(Stage):
     def prepare(self, ctx: StageContext) -> dict:
         """The scene arrays, stars and PSF kernel, loaded once per run (shared by the frames)."""
         scene = ctx.upstream["scene"]
-        return {"arrays": frame_arrays(scene), "stars": star_table(scene), "kernel": self._kernel(ctx)}
+        from ..render.optics import FrameOptics
+
+        return {"arrays": frame_arrays(scene), "stars": star_table(scene), "kernel": self._kernel(ctx),
+                "optics": FrameOptics.of(ctx.model)}
 
     def run_item(self, ctx: StageContext, item: str, folder: Path) -> dict:
         import cv2
@@ -75,6 +80,9 @@ class ComposeStage(Stage):
         a = data["arrays"]
         render_entry = ctx.upstream["render"].item(item)
         radiance, alpha = rendered_frame(render_entry, inst)
+        optics, result = data["optics"], {}
+        if optics is not None:  # [optics]: vignetting, distortion resampling, glare (pipeline/render/optics.py)
+            radiance, result["optics"] = optics.radiance(radiance, a["R_cam_from_icrf"][k] @ a["sun_dir"][k])
         sun_distance = float(np.linalg.norm(a["body_r_m"][k]))
         rate_per_l = math.pi * pixel_reference_flux(sun_distance, inst) * inst.quantum_efficiency
         body_rate = radiance.astype(np.float64) * rate_per_l  # e-/s per pixel
@@ -87,6 +95,7 @@ class ComposeStage(Stage):
         # the body is zero outside the render window: convolve that window only (same values, ~7x less work
         # at closest approach, far more for a distant body)
         window = render_entry.result.get("crop") or (None if radiance.any() else (0, 0, 0, 0))
+        window = None if optics is not None else window  # distortion and glare reach past the render window
         if sensor.psf == "gaussian":
             expected = convolve_window(body_rate * exposure, psf_kernel(sigma), window)
         elif kernel is not None:
@@ -94,7 +103,7 @@ class ComposeStage(Stage):
         else:
             expected = body_rate * exposure
         points = np.zeros_like(expected) if kernel is not None else None  # point sources, blurred once by the kernel
-        result: dict = {"exposure_s": exposure}
+        result["exposure_s"] = exposure
         samples = render_entry.result.get("samples", ctx.upstream["render"].result.get("samples"))
         if samples and peak_rate_known(body_rate):
             from ..render.job import expected_peak_electrons, render_noise_ratio
@@ -113,6 +122,8 @@ class ComposeStage(Stage):
                 cu, cv = render_entry.result["body_centre_px"]
                 flux = total * rate_per_l * exposure / zoom**2
                 pu, pv, pe = np.array([cu + du / zoom]), np.array([cv + dv / zoom]), np.array([flux])
+                if optics is not None:
+                    pu, pv, pe = optics.points(pu, pv, pe)
                 if points is not None:
                     deposit_bilinear(points, pu, pv, pe)
                 else:
@@ -124,6 +135,8 @@ class ComposeStage(Stage):
             u, v, vmag = stars["u"][sel], stars["v"][sel], stars["v_mag"][sel]
             hidden = alpha[np.clip(v.astype(int), 0, inst.height - 1), np.clip(u.astype(int), 0, inst.width - 1)] > 0.5
             e_star = star_photon_flux(vmag) * aperture_area(inst) * inst.quantum_efficiency * exposure
+            if optics is not None:  # hidden by the body at the pinhole position, drawn at the distorted one
+                u, v, e_star = optics.points(u, v, e_star)
             if points is not None:
                 deposit_bilinear(points, u[~hidden], v[~hidden], e_star[~hidden])
             else:
@@ -131,6 +144,9 @@ class ComposeStage(Stage):
             result.update(stars_drawn=int((~hidden).sum()), stars_hidden=int(hidden.sum()))
         if points is not None:
             expected = expected + convolve(points, kernel)
+        if optics is not None:
+            expected = optics.blur(expected)  # the field PSF, in quadrature with the sensor's
+            result["optics"]["wall_s"], result["optics"]["cpu_s"] = optics.take_seconds()
         if sensor.color == "bayer_rggb":  # neutral surface and solar-coloured stars behind the RGGB filters
             from ..render.sensor import bayer_factors
 
@@ -171,7 +187,9 @@ class ComposeStage(Stage):
         ratios = [r["render_noise_ratio"] for r in results if r.get("render_noise_ratio") is not None]
         peaks = [r["render_noise_ratio_peak"] for r in results if r.get("render_noise_ratio_peak") is not None]
         lim = [limiting_magnitude(m.instrument, e, diffraction_factor=m.sensor.psf_diffraction_factor) for e in (lo, hi)]
-        return {"frames": len(results), "saturated_frames": sum(1 for r in results if r["saturated_px"] > 0),
+        optics = [r["optics"] for r in results if "optics" in r]
+        extra = {"optics": _optics_summary(optics)} if optics else {}  # absent when off: the same result as before
+        return {**extra, "frames": len(results), "saturated_frames": sum(1 for r in results if r["saturated_px"] > 0),
                 "max_adu": max(r["max_adu"] for r in results), "bit_depth": m.instrument.bit_depth,
                 "exposure_s_min": lo, "exposure_s_max": hi,
                 "limiting_magnitude_v_min": lim[0], "limiting_magnitude_v_max": lim[1],
@@ -206,7 +224,52 @@ class ComposeStage(Stage):
             html += rep.img_tag(calibrated_vs_raw(science_frame(item).astype(float), radiance,
                                                   read_exr_layer(item.file(EXPECTED), "Y"), name, inst,
                                                   ctx.model.sensor), "calibrated vs raw")
-        return [(self.title, html)]
+        sections = [(self.title, html)]
+        if r.get("optics"):
+            sections.append(("Camera optics", _optics_report(ctx.model, r["optics"])))
+        return sections
+
+
+def _optics_summary(facts: list[dict]) -> dict:
+    """Per-run summary of the frames' optics facts: cost per frame, glare range, unrendered pixels."""
+    n = len(facts)
+    pst = [f.get("glare_pst", 0.0) for f in facts]
+    return {"wall_s_mean": sum(f["wall_s"] for f in facts) / n, "cpu_s_mean": sum(f["cpu_s"] for f in facts) / n,
+            "glare_pst_max": max(pst), "glare_frames": sum(1 for p in pst if p > 0),
+            "sun_off_axis_deg_min": min(f["sun_off_axis_deg"] for f in facts),
+            "unrendered_px_max": max(f.get("unrendered_px", 0) for f in facts),
+            "unrendered_frames": sum(1 for f in facts if f.get("unrendered_px", 0) > 0)}
+
+
+def _optics_report(model, s: dict) -> str:
+    """The report's optics section: what was applied, its measured cost per frame, and what cannot be trusted."""
+    import math
+
+    from ..render.optics import Lens, distort_points, field_sigma_map, vignetting
+
+    opt, lens = model.optics, Lens.from_model(model)
+    cu, cv = float(lens.width), float(lens.height)  # the corner pixel edge
+    du, dv = distort_points([cu], [cv], lens)
+    theta = math.atan(math.hypot(cu - lens.cx, cv - lens.cy) / lens.f_px)
+    sigma = field_sigma_map(lens, opt)
+    rows = [["distortion", f"k1 = {opt.k1:g}, k2 = {opt.k2:g}, k3 = {opt.k3:g}, p1 = {opt.p1:g}, p2 = {opt.p2:g} "
+             f"(COLMAP {lens.colmap_model}); corner moved by {math.hypot(du[0] - cu, dv[0] - cv):.2f} px"
+             if lens.distorted else "none"],
+            ["vignetting", f"{opt.vignetting}: {float(vignetting(theta, opt.vignetting, opt.vignetting_profile)):.4f} "
+             f"at the corner (field angle {math.degrees(theta):.2f} deg)" if opt.vignetting != "none" else "none"],
+            ["field PSF", f"sigma {float(sigma.min()):.2f} px (centre) to {float(sigma.max()):.2f} px (corner), "
+             "in quadrature with the sensor PSF" if opt.psf_edge_sigma or opt.psf_centre_sigma else "none"],
+            ["veiling glare", (f"PST up to {s['glare_pst_max']:.3g} in {s['glare_frames']} frames; Sun at least "
+                               f"{s['sun_off_axis_deg_min']:.1f} deg off axis (no glare beyond "
+                               f"{math.degrees(opt.glare_exclusion_angle):.0f} deg)") if opt.glare else "none"],
+            ["cost per frame", f"{s['wall_s_mean'] * 1e3:.1f} ms wall, {s['cpu_s_mean'] * 1e3:.1f} ms CPU (mean over "
+             "the frames; the maps are built once per run)"]]
+    html = rep.table(["optics", "value"], rows)
+    if s["unrendered_frames"]:
+        html += (f"<p class='warn'>{s['unrendered_frames']} frames have up to {s['unrendered_px_max']} pixels that see "
+                 "past the rendered pinhole field while the body reaches the frame edge: they are zero (unknown), "
+                 "not sky.</p>")
+    return html
 
 
 def peak_rate_known(body_rate) -> bool:
