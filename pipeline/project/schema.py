@@ -505,10 +505,10 @@ class Optics(Section):
     """
 
     enabled: bool = Field(False, title="Camera optics", description="Apply the optics below to every frame.")
-    k1: number(ge=-10, le=10) = Field(0.0, title="Radial k1", description="Brown-Conrady radial coefficient of r^2 "
+    k1: number(ge=-100, le=100) = Field(0.0, title="Radial k1", description="Brown-Conrady radial coefficient of r^2 "
                                     "(negative: barrel).")
-    k2: number(ge=-100, le=100) = Field(0.0, title="Radial k2", description="Radial coefficient of r^4.")
-    k3: number(ge=-1000, le=1000) = Field(0.0, title="Radial k3", description="Radial coefficient of r^6 (non-zero: "
+    k2: number(ge=-1e4, le=1e4) = Field(0.0, title="Radial k2", description="Radial coefficient of r^4.")
+    k3: number(ge=-1e6, le=1e6) = Field(0.0, title="Radial k3", description="Radial coefficient of r^6 (non-zero: "
                                         "the reconstruction uses COLMAP's FULL_OPENCV camera).")
     p1: number(ge=-0.1, le=0.1) = Field(0.0, title="Tangential p1", description="Decentring coefficient p1.")
     p2: number(ge=-0.1, le=0.1) = Field(0.0, title="Tangential p2", description="Decentring coefficient p2.")
