@@ -24,18 +24,46 @@ CROP_ALIGN_PX = 32
 
 @dataclass(frozen=True)
 class Intrinsics:
-    """Pinhole intrinsics in pixels (no distortion: the simulated optics have none)."""
+    """Camera intrinsics in pixels: a pinhole, or COLMAP's OPENCV / FULL_OPENCV camera when the project's
+    ``[optics]`` distort the frames (or ``reconstruction.intrinsics = 'estimate'``).
+
+    ``distortion`` holds the COLMAP parameters after fx, fy, cx, cy (k1, k2, p1, p2[, k3, k4, k5, k6]):
+    the known coefficients, or zeros for bundle adjustment to refine.
+    """
 
     width: int
     height: int
     f_px: float
     cx: float
     cy: float
+    model: str = "PINHOLE"
+    distortion: tuple[float, ...] = ()
 
     @classmethod
     def from_instrument(cls, inst) -> "Intrinsics":
-        """From the project's instrument section (SI values)."""
+        """From the project's instrument section (SI values): a pinhole."""
         return cls(inst.width, inst.height, inst.focal_length / inst.pixel_pitch, inst.width / 2.0, inst.height / 2.0)
+
+    @classmethod
+    def from_project(cls, model) -> "Intrinsics":
+        """The camera the reconstruction is given: the instrument's pinhole; with an ``[optics]`` distortion,
+        COLMAP's OPENCV (FULL_OPENCV when k3 is set) with the known coefficients (``intrinsics = 'known'``);
+        under ``'estimate'`` an OPENCV camera whose k1, k2, p1, p2 start at zero and are refined."""
+        from ..render.optics import Lens
+
+        base = cls.from_instrument(model.instrument)
+        lens = Lens.from_model(model)
+        if model.reconstruction.intrinsics == "estimate":
+            return cls(base.width, base.height, base.f_px, base.cx, base.cy, "OPENCV", (0.0, 0.0, 0.0, 0.0))
+        if lens.distorted:
+            return cls(base.width, base.height, base.f_px, base.cx, base.cy, lens.colmap_model,
+                       tuple(lens.colmap_params()[4:]))
+        return base
+
+    @property
+    def pinhole(self) -> "Intrinsics":
+        """The same camera without distortion (the frames once undistorted)."""
+        return Intrinsics(self.width, self.height, self.f_px, self.cx, self.cy)
 
     @property
     def matrix(self) -> np.ndarray:
@@ -43,8 +71,9 @@ class Intrinsics:
         return np.array([[self.f_px, 0.0, self.cx], [0.0, self.f_px, self.cy], [0.0, 0.0, 1.0]])
 
     def colmap_params(self) -> str:
-        """``fx,fy,cx,cy`` for a COLMAP PINHOLE camera."""
-        return f"{self.f_px!r},{self.f_px!r},{self.cx!r},{self.cy!r}"
+        """``fx,fy,cx,cy[,distortion]`` for the COLMAP camera :attr:`model`."""
+        return ",".join(repr(float(v)) for v in (self.f_px, self.f_px, self.cx, self.cy, *self.distortion)) \
+            if self.distortion else f"{self.f_px!r},{self.f_px!r},{self.cx!r},{self.cy!r}"
 
 
 def body_mask(image: np.ndarray, grow_px: int = 4) -> np.ndarray:
@@ -176,3 +205,34 @@ def prepare_images(frames: dict[str, Path], folder: Path, mode: str, mask_body: 
 def frame_index(name: str) -> int:
     """Frame number of an image name such as ``f0012`` or ``f0012.png``."""
     return int(Path(name).stem[1:])
+
+
+def undistort_folder(images: Path, out: Path, camera_model: str, params) -> Path:
+    """The frames of ``images`` resampled to the pinhole camera of the same focal length and principal
+    point (for dense stereo, which models a pinhole), with the given COLMAP OPENCV/FULL_OPENCV parameters
+    (known or estimated). Pixels that see past the distorted field stay 0 (masked sky)."""
+    import cv2
+
+    from ..render.optics import Lens, remap, undistortion_maps
+
+    p = [float(v) for v in params]
+    if camera_model not in ("OPENCV", "FULL_OPENCV") or (camera_model == "FULL_OPENCV" and any(p[9:12])):
+        raise ValueError(f"undistort_folder: camera {camera_model} with {p}: only OPENCV and FULL_OPENCV "
+                         "with k4 = k5 = k6 = 0 are undistorted here")
+    out.mkdir(parents=True, exist_ok=True)
+    maps = None
+    for path in sorted(images.iterdir()):
+        image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+        if image is None:
+            continue
+        if maps is None:
+            h, w = image.shape[:2]
+            # fx = fy for the simulated cameras (focal length never refined)
+            lens = Lens(w, h, p[0], p[2], p[3], k1=p[4], k2=p[5], p1=p[6], p2=p[7],
+                        k3=p[8] if camera_model == "FULL_OPENCV" else 0.0)
+            maps = undistortion_maps(lens)
+        planes = [image] if image.ndim == 2 else [image[..., c] for c in range(image.shape[2])]
+        done = [np.clip(np.rint(remap(pl.astype(np.float64), maps)), 0, np.iinfo(image.dtype).max).astype(image.dtype)
+                for pl in planes]
+        cv2.imwrite(str(out / path.name), done[0] if image.ndim == 2 else np.dstack(done))
+    return out

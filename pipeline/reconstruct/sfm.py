@@ -156,7 +156,7 @@ def build_database(images: Path, db_path: Path, intr: Intrinsics, cfg, token, *,
     """
     import pycolmap
 
-    reader = pycolmap.ImageReaderOptions(camera_model="PINHOLE", camera_params=intr.colmap_params())
+    reader = pycolmap.ImageReaderOptions(camera_model=intr.model, camera_params=intr.colmap_params())
     extraction = pycolmap.FeatureExtractionOptions()
     extraction.num_threads = threads
     extraction.sift.max_num_features = cfg.max_features
@@ -214,9 +214,16 @@ def database_counts(db_path: Path) -> dict:
         db.close()
 
 
-def incremental_options(seed: int, use_priors: bool = False):
+def refine_distortion(cfg) -> bool:
+    """Whether bundle adjustment refines the distortion coefficients (``reconstruction.intrinsics =
+    'estimate'``); focal length and principal point stay fixed either way."""
+    return cfg.intrinsics == "estimate"
+
+
+def incremental_options(seed: int, use_priors: bool = False, refine_distortion: bool = False):
     """Incremental mapper options; one thread, so a run is reproducible (multi-threaded bundle
-    adjustment gave 169 vs 172 points and a different choice on two runs of the same inputs)."""
+    adjustment gave 169 vs 172 points and a different choice on two runs of the same inputs).
+    ``refine_distortion``: the camera's extra (distortion) parameters are refined by bundle adjustment."""
     import pycolmap
 
     opts = pycolmap.IncrementalPipelineOptions()
@@ -224,9 +231,9 @@ def incremental_options(seed: int, use_priors: bool = False):
     opts.num_threads = opts.mapper.num_threads = 1
     opts.ba_refine_focal_length = False
     opts.ba_refine_principal_point = False
-    opts.ba_refine_extra_params = False
+    opts.ba_refine_extra_params = refine_distortion
     opts.mapper.abs_pose_refine_focal_length = False
-    opts.mapper.abs_pose_refine_extra_params = False
+    opts.mapper.abs_pose_refine_extra_params = refine_distortion
     opts.max_focal_length_ratio = opts.mapper.max_focal_length_ratio = FOCAL_RATIO_LIMIT
     opts.triangulation.max_focal_length_ratio = FOCAL_RATIO_LIMIT
     opts.mapper.init_min_num_inliers = 30
@@ -238,7 +245,7 @@ def incremental_options(seed: int, use_priors: bool = False):
     return opts
 
 
-def global_options(seed: int):
+def global_options(seed: int, refine_distortion: bool = False):
     import pycolmap
 
     opts = pycolmap.GlobalPipelineOptions()
@@ -248,7 +255,7 @@ def global_options(seed: int):
     ba = opts.mapper.bundle_adjustment
     ba.refine_focal_length = False
     ba.refine_principal_point = False
-    ba.refine_extra_params = False
+    ba.refine_extra_params = refine_distortion
     opts.mapper.retriangulation.max_focal_length_ratio = FOCAL_RATIO_LIMIT
     opts.mapper.global_positioning.use_gpu = False
     ba.ceres.use_gpu = False
@@ -272,14 +279,17 @@ def perturbed_poses(R_cam_from_body: np.ndarray, cam_pos_body_m: np.ndarray, pos
 
 
 def known_pose_model(db_path: Path, images: Path, out: Path, rotations: np.ndarray, centres: np.ndarray,
-                     seed: int, token):
-    """Triangulate the database's matches with given poses (rotations body->camera, centres in m)."""
+                     seed: int, token, camera_params=None):
+    """Triangulate the database's matches with given poses (rotations body->camera, centres in m);
+    ``camera_params`` replace the database camera's parameters (a refined distortion)."""
     import pycolmap
 
     db = pycolmap.Database.open(db_path)
     try:
         rec = pycolmap.Reconstruction()
         for camera in db.read_all_cameras():
+            if camera_params is not None:
+                camera.params = np.asarray(camera_params, np.float64)
             rec.add_camera_with_trivial_rig(camera)
         for image in db.read_all_images():
             k = frame_index(image.name)

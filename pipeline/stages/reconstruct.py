@@ -72,9 +72,15 @@ class ReconstructStage(Stage):
                     "mesh": None if cfg.mesh == "none" else backend_key(MESHERS.get(cfg.mesh))}
         navigation = section_params(model.navigation) if any(MAPPERS.get(n).needs_navigation
                                                                for n in cfg.mappers) else None
-        return {"reconstruction": section_params(model.reconstruction), "backends": backends,
+        from ..reconstruct.frames import Intrinsics
+
+        intr = Intrinsics.from_project(model)
+        # the camera model and distortion only when not a pinhole: a project without optics keeps its key
+        lens = {"lens": {"intrinsics": cfg.intrinsics, "model": intr.model, "distortion": list(intr.distortion)}} \
+            if intr.model != "PINHOLE" else {}
+        return {"reconstruction": section_params(model.reconstruction, exclude=("intrinsics",)), "backends": backends,
                 "navigation": navigation,
-                "camera": {k: inst[k] for k in ("width", "height", "pixel_pitch", "focal_length")}}
+                "camera": {k: inst[k] for k in ("width", "height", "pixel_pitch", "focal_length")}, **lens}
 
     def run(self, ctx: StageContext, folder: Path, items) -> dict:
         cfg = ctx.model.reconstruction
@@ -93,7 +99,7 @@ class ReconstructStage(Stage):
         from ..reconstruct.frames import Intrinsics, prepare_images
 
         cfg, inst = ctx.model.reconstruction, ctx.model.instrument
-        intr = Intrinsics.from_instrument(inst)
+        intr = Intrinsics.from_project(ctx.model)  # with the [optics] distortion when the frames have one
         scene = frame_arrays(ctx.upstream["scene"])
         if ctx.model.navigation.enabled:
             scene = {**scene, "navigation": ctx.model.navigation}  # the knowledge's error model, for its mapper
@@ -149,7 +155,18 @@ class ReconstructStage(Stage):
             model.export_PLY(str(folder / SPARSE_POINTS))
             np.savez(folder / MODEL, **arrays)
             products.update(registered=chosen.registered, points=chosen.points)
-            products.update(self._surface(ctx, folder, work, arrays, images, intr, result["notes"], timings))
+            dense_images, dense_intr = images, intr
+            if intr.model != "PINHOLE":  # dense stereo models a pinhole: undistort with the chosen model's camera
+                from ..reconstruct.frames import undistort_folder
+
+                camera = next(iter(model.cameras.values()))
+                result["camera"] = {"model": intr.model, "intrinsics": cfg.intrinsics,
+                                    "params": [float(v) for v in camera.params],
+                                    "given": [float(v) for v in intr.colmap_params().split(",")]}
+                dense_images, dense_intr = undistort_folder(images, work / "undistorted", intr.model,
+                                                            camera.params), intr.pinhole
+            products.update(self._surface(ctx, folder, work, arrays, dense_images, dense_intr, result["notes"],
+                                          timings))
         result.update(products)
         result["timings_s"] = timings
         features = None

@@ -14,9 +14,9 @@ class GlobalMapper(Mapper):
     def models(self, db_path, images, out, cfg, scene, token) -> dict:
         import pycolmap
 
-        from ..sfm import global_options
+        from ..sfm import global_options, refine_distortion
 
-        return pycolmap.global_mapping(db_path, images, out, global_options(cfg.seed))
+        return pycolmap.global_mapping(db_path, images, out, global_options(cfg.seed, refine_distortion(cfg)))
 
 
 MAPPERS.register(GlobalMapper)

@@ -141,12 +141,15 @@ def offset_covariance(scene: dict, nav) -> np.ndarray:
     return axes.T @ np.diag(sig ** 2) @ axes
 
 
-def adjust(rec, R_known: dict, c_known: dict, scene: dict, nav, pixel_sigma: float = 1.0) -> dict:
+def adjust(rec, R_known: dict, c_known: dict, scene: dict, nav, pixel_sigma: float = 1.0,
+           refine_distortion: bool = False) -> dict:
     """Bundle adjustment of ``rec`` (in place) with the navigation prior terms.
 
     ``R_known`` / ``c_known`` map image ids to the known rotation (body -> camera) and centre [m].
     ``pixel_sigma`` is the image measurements' noise per axis [px]: Ceres' reprojection residuals are in
     pixels, so the priors' sigmas are divided by it to weigh both as the statistics say.
+    ``refine_distortion``: the cameras' distortion coefficients are refined too (``intrinsics = 'estimate'``;
+    focal length and principal point stay fixed).
     Returns the estimated offset ``d`` [m] (body frame), the shared misalignment [rad] and Ceres' summary.
     """
     import pyceres
@@ -155,10 +158,12 @@ def adjust(rec, R_known: dict, c_known: dict, scene: dict, nav, pixel_sigma: flo
     config = pycolmap.BundleAdjustmentConfig()
     for image_id in rec.reg_image_ids():
         config.add_image(image_id)
-    for camera_id in rec.cameras:
-        config.set_constant_cam_intrinsics(camera_id)
+    if not refine_distortion:
+        for camera_id in rec.cameras:
+            config.set_constant_cam_intrinsics(camera_id)
     options = pycolmap.BundleAdjustmentOptions()
-    options.refine_focal_length = options.refine_principal_point = options.refine_extra_params = False
+    options.refine_focal_length = options.refine_principal_point = False
+    options.refine_extra_params = refine_distortion
     options.print_summary = False
     options.ceres.loss_function_type = pycolmap.LossFunctionType.CAUCHY
     options.ceres.loss_function_scale = REPROJECTION_LOSS_PX
@@ -227,20 +232,23 @@ class NavigationMapper(Mapper):
     def models(self, db_path, images, out, cfg, scene, token) -> dict:
         from ...scene.navigation import knowledge
         from ..frames import frame_index
-        from ..sfm import known_pose_model
+        from ..sfm import known_pose_model, refine_distortion
 
         nav = _navigation(scene)
         known = knowledge(scene, nav)
         rotations, centres = known.R_cam_from_body.copy(), known.cam_pos_body_m.copy()
-        rec = None
+        rec, camera = None, None
         for _ in range(ROUNDS):
             token.check()
-            rec = known_pose_model(db_path, images, out, rotations, centres, cfg.seed, token)
+            rec = known_pose_model(db_path, images, out, rotations, centres, cfg.seed, token, camera_params=camera)
             if rec.num_points3D() == 0:
                 raise RuntimeError("no point triangulated from the known poses")
             ids = {image_id: frame_index(rec.image(image_id).name) for image_id in rec.reg_image_ids()}
             adjust(rec, {i: known.R_cam_from_body[k] for i, k in ids.items()},
-                   {i: known.cam_pos_body_m[k] for i, k in ids.items()}, scene, nav, pixel_sigma(rec))
+                   {i: known.cam_pos_body_m[k] for i, k in ids.items()}, scene, nav, pixel_sigma(rec),
+                   refine_distortion(cfg))
+            if refine_distortion(cfg):  # the next round triangulates with the refined distortion
+                camera = np.array(next(iter(rec.cameras.values())).params, copy=True)
             for image_id, k in ids.items():
                 rotations[k] = rec.image(image_id).cam_from_world().rotation.matrix()
                 centres[k] = np.asarray(rec.image(image_id).projection_center())

@@ -20,10 +20,10 @@ class PriorMapper(Mapper):
     def models(self, db_path, images, out, cfg, scene, token) -> dict:
         import pycolmap
 
-        from ..sfm import colmap_cancellation, incremental_options
+        from ..sfm import colmap_cancellation, incremental_options, refine_distortion
 
         with colmap_cancellation(token) as ct:
-            return pycolmap.incremental_mapping(db_path, images, out, incremental_options(cfg.seed, True),
+            return pycolmap.incremental_mapping(db_path, images, out, incremental_options(cfg.seed, True, refine_distortion(cfg)),
                                                 cancellation_token=ct)
 
 
