@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from pipeline import cli
-from pipeline.project import ProjectError, load_project
+from pipeline.project import SCHEMA_VERSION, ProjectError, load_project
 from pipeline.project.study import expand_study
 
 from conftest import EXAMPLES, replace_line
@@ -19,7 +19,7 @@ EXAMPLE_FILES = sorted(EXAMPLES.glob("*.sispo"))
 @pytest.mark.parametrize("path", EXAMPLE_FILES, ids=lambda p: p.name)
 def test_examples_load_and_round_trip(path, tmp_path):
     project = load_project(path)
-    assert project.model.schema_version == 1
+    assert project.model.schema_version == SCHEMA_VERSION
     target = tmp_path / path.name
     project.save(target)
     again = load_project(target)
@@ -77,8 +77,8 @@ BAD_EDITS = [
     ('dir = "results/quick"', 'dir = "/tmp/elsewhere"', "output.dir", "inside the project folder"),
     ("[encounter]", "[encounter\n", "", "malformed TOML"),
     ("[sampling]", "[sampling]\n[sampling]", "", "malformed TOML"),
-    ("schema_version = 1", "", "schema_version", "required"),
-    ("schema_version = 1", "schema_version = 99", "schema_version", "newer"),
+    ("schema_version = 2", "", "schema_version", "required"),
+    ("schema_version = 2", "schema_version = 99", "schema_version", "newer"),
     ("[render]", "[rendr]", "rendr", "did you mean 'render'"),
 ]
 

@@ -128,6 +128,9 @@ def check_inputs(model: ProjectModel, project_dir: Path) -> None:
     """Check every input path of the project (see :func:`resolve_input`); nothing is read."""
     if model.body.shape == "file" and model.body.shape_file:
         resolve_input(model.body.shape_file, "body.shape_file", model, project_dir, "mesh")
+    for k, body in enumerate(model.secondaries):
+        if body.shape == "file" and body.shape_file:
+            resolve_input(body.shape_file, f"bodies[{k}].shape_file", model, project_dir, "mesh")
     if model.sensor.psf == "kernel" and model.sensor.psf_kernel_file:
         resolve_input(model.sensor.psf_kernel_file, "sensor.psf_kernel_file", model, project_dir, "PSF kernel file")
 
@@ -153,6 +156,16 @@ class Project:
     path: Path | None = None
     migrations: list[str] = field(default_factory=list)
     text: str | None = None
+
+    @property
+    def body(self):
+        """The primary body (``[body]``, or the primary of ``[[bodies]]``): a plain :class:`Body`."""
+        return self.model.body
+
+    @property
+    def bodies(self) -> list:
+        """Every body: the primary (:attr:`body`) first, then the secondaries of ``[[bodies]]``."""
+        return self.model.all_bodies
 
     @property
     def directory(self) -> Path:

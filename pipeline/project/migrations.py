@@ -4,9 +4,8 @@ Each step is a pure function on the plain mapping read from TOML, registered
 in :data:`MIGRATIONS` under the version it upgrades *from*. A file is brought
 to :data:`~pipeline.project.schema.SCHEMA_VERSION` by applying the steps in
 order; a fixture file per released version lives in ``tests/fixtures/schema``
-and must keep loading. Version 1 is the first released schema, so the chain
-is empty today; the next schema change adds ``MIGRATIONS[1]`` and a
-``v2.sispo`` fixture.
+and must keep loading. Version 1 is the first released schema; version 2 added
+``[[bodies]]`` (a binary or multiple system, :class:`~pipeline.project.schema.BodyEntry`).
 """
 
 from __future__ import annotations
@@ -18,7 +17,26 @@ from .schema import SCHEMA_VERSION
 from .validate import ProjectError
 
 Migration = Callable[[dict], dict]
-MIGRATIONS: dict[int, Migration] = {}
+
+
+def _v1_to_v2(data: dict) -> dict:
+    """[body] stays the one-body case ([[bodies]] and pointing.target are new)
+
+    Version 2 reads a version-1 file's ``[body]`` as the primary of a one-body system, unchanged, so its
+    products and cache keys stay what they were. The keys version 2 added cannot be in a version-1 file:
+    one there was written for a newer program with a stale version number, and is refused rather than
+    read as something version 1 never meant.
+    """
+    if "bodies" in data:
+        raise ProjectError("bodies: [[bodies]] is a schema_version 2 table; this file says schema_version = 1 "
+                           "(set schema_version = 2)", "bodies")
+    if isinstance(data.get("pointing"), dict) and "target" in data["pointing"]:
+        raise ProjectError("pointing.target: a schema_version 2 field; this file says schema_version = 1 "
+                           "(set schema_version = 2)", "pointing.target")
+    return data
+
+
+MIGRATIONS: dict[int, Migration] = {1: _v1_to_v2}
 
 
 def migrate(raw: dict, target: int = SCHEMA_VERSION, steps: dict[int, Migration] | None = None) -> tuple[dict, list[str]]:

@@ -34,7 +34,7 @@ from .fields import (
     quantity,
 )
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2  # 2: [[bodies]] (a binary or multiple system); [body] stays the one-body case
 
 SHAPE_RESOURCES = ("steins", "toutatis", "gaspra")
 # backend names come from their registries (a new backend is one file in its package)
@@ -108,6 +108,78 @@ class Body(Section):
         if self.shape_object is not None and not self.shape_object.strip():
             raise ValueError("body.shape_object = '': expected the name of a mesh object in the .blend file")
         return self
+
+
+class SatelliteOrbit(Section):
+    """Keplerian orbit of a secondary about the primary's centre (two-body, the primary's reflex neglected).
+
+    ``frame = 'primary_equator'``: the elements refer to the primary's equator (inertial: its pole
+    ``pole_ra``/``pole_dec``), x axis towards the ascending node of that equator on the ICRF equator
+    (the IAU convention for satellite orbits); ``'icrf'``: to the ICRF equator and equinox.
+    """
+
+    frame: Literal["primary_equator", "icrf"] = Field(
+        "primary_equator", title="Reference frame",
+        description="'primary_equator': the primary's equator and its node on the ICRF equator; 'icrf'.")
+    a: quantity("length", gt=0.0, sane=(1.0, 1e10, "a satellite orbit from 1 m to 10 million km")) = Field(
+        ..., title="Semi-major axis", description="Semi-major axis about the primary's centre [m].")
+    e: number(ge=0, lt=1) = Field(0.0, title="Eccentricity", description="Eccentricity (bound orbits only).")
+    i: Inclination = Field("0 deg", title="Inclination", description="Inclination to the frame's equator [rad].")
+    Omega: Angle = Field("0 deg", title="Ascending node", description="Longitude of the ascending node [rad].")
+    omega: Angle = Field("0 deg", title="Argument of periapsis", description="Argument of periapsis [rad].")
+    M: Angle = Field("0 deg", title="Mean anomaly at epoch", description="Mean anomaly at the epoch [rad].")
+    epoch: Optional[EpochField] = Field(
+        None, title="Epoch", description="Epoch of the elements; default: the scene's t = 0 (encounter date or "
+                                         "scene.epoch).")
+    period: Optional[Duration] = Field(
+        None, title="Orbital period", description="Orbital period [s]; default: from gm (Kepler's third law).")
+    gm: Optional[quantity("gm", gt=0)] = Field(
+        None, title="GM of the system", description="G (M1 + M2) [m^3/s^2] when no period is given.")
+
+    @model_validator(mode="after")
+    def _period_or_gm(self) -> "SatelliteOrbit":
+        if self.period is None and self.gm is None:
+            raise ValueError("bodies.orbit: give period or gm (the period follows from Kepler's third law)")
+        if self.period is not None and self.gm is not None:
+            raise ValueError("bodies.orbit: give period or gm, not both (one follows from the other)")
+        return self
+
+
+class BodyEntry(Body):
+    """One body of a multiple system (``[[bodies]]``): the [body] fields plus role, orbit and rotation.
+
+    The primary (``role = 'primary'``, or the ``[body]`` table) is the body the fly-by, the camera and the
+    reconstruction refer to; each secondary has an orbit about it (``[bodies.orbit]``,
+    :class:`SatelliteOrbit`) and a synchronous or its own rotation.
+    """
+
+    # a secondary's name labels its products (scene facts, report rows), so it is in the keys: not cosmetic
+    name: str = Field("body", title="Name", description="Label of the body (a secondary's is in its products).")
+
+    role: Literal["primary", "secondary"] = Field(
+        "secondary", title="Role", description="'primary': the body the fly-by and the camera refer to (one); "
+                                               "'secondary': orbits the primary.")
+    orbit: Optional[SatelliteOrbit] = Field(
+        None, title="Orbit about the primary", description="Keplerian orbit of a secondary about the primary.")
+    synchronous: bool = Field(
+        True, title="Synchronous rotation", description="Secondary: body +x axis towards the primary, +z along "
+        "the orbit normal (tidally locked); false: its own pole, W0 and rotation_period.")
+
+    @model_validator(mode="after")
+    def _role_orbit(self) -> "BodyEntry":
+        if self.role == "secondary" and self.orbit is None:
+            raise ValueError(f"bodies ({self.name!r}): a secondary needs an [bodies.orbit] table")
+        if self.role == "primary" and self.orbit is not None:
+            raise ValueError(f"bodies ({self.name!r}): the primary has no orbit table (its orbit is [orbit])")
+        return self
+
+    def as_body(self) -> Body:
+        """The plain :class:`Body` of this entry (role, orbit and synchronous dropped)."""
+        data = {k: getattr(self, k) for k in Body.model_fields}
+        return Body.model_validate(data)
+
+
+BODY_ENTRY_ONLY = tuple(n for n in BodyEntry.model_fields if n not in Body.model_fields)
 
 
 class Orbit(Section):
@@ -318,6 +390,9 @@ class Pointing(Section):
     random_sigma: quantity("angle", ge=0) = Field("0 arcsec", description="Per-frame random error, sigma per axis [rad].")
     jitter_rate: quantity("angular_rate", ge=0) = Field("0 arcsec/s", description="Jitter rate during the exposure [rad/s].")
     seed: integer(ge=0) = 0
+    target: Literal["primary", "barycentre"] = Field(
+        "primary", title="Pointing target", description="Nominal boresight on the primary's centre or on the "
+        "system's barycentre (a multiple system, fly-by scenes).")
 
 
 class Instrument(Section):
@@ -560,6 +635,9 @@ class ProjectModel(Section):
     schema_version: int
     project: ProjectInfo = ProjectInfo()
     body: Body
+    bodies: list[BodyEntry] = Field(
+        default_factory=list, title="Bodies",
+        description="A multiple system: [[bodies]] tables, one primary (or [body] as the primary) and secondaries.")
     scene: Scene = Scene()
     orbit: Optional[Orbit] = None
     encounter: Optional[Encounter] = None
@@ -576,6 +654,52 @@ class ProjectModel(Section):
     output: Output = Output()
     study: Study = Study()
 
+
+    @model_validator(mode="before")
+    @classmethod
+    def _primary_from_bodies(cls, data: Any) -> Any:
+        # [[bodies]] names the primary (role = 'primary') unless a [body] table is the primary; the model's
+        # 'body' is always the primary as a plain Body, so every reader of model.body sees the one it knew
+        if not isinstance(data, dict) or not isinstance(data.get("bodies"), list):
+            return data
+        entries = data["bodies"]
+        if not all(isinstance(e, dict) for e in entries):
+            return data  # pydantic names the bad entry
+        primaries = [k for k, e in enumerate(entries) if e.get("role") == "primary"]
+        if "body" in data:
+            if primaries:
+                raise ValueError("bodies: a primary in [[bodies]] and a [body] table: give the primary once "
+                                 "([body], or role = 'primary' in [[bodies]])")
+            return data
+        if len(primaries) != 1:
+            raise ValueError(f"bodies: expected exactly one entry with role = 'primary', found {len(primaries)}")
+        primary = {k: v for k, v in entries[primaries[0]].items() if k not in BODY_ENTRY_ONLY}
+        return {**data, "body": primary}
+
+    @property
+    def secondaries(self) -> list[BodyEntry]:
+        """The secondaries of a multiple system, in file order (empty for one body)."""
+        return [b for b in self.bodies if b.role == "secondary"]
+
+    @property
+    def all_bodies(self) -> list[Body]:
+        """The primary (:attr:`body`) then the secondaries."""
+        return [self.body, *self.secondaries]
+
+    @model_validator(mode="after")
+    def _bodies_consistent(self) -> "ProjectModel":
+        names = [b.name for b in self.all_bodies]
+        if len(set(names)) != len(names):
+            raise ValueError("bodies: names must differ (" + ", ".join(names) + ")")
+        for b in self.secondaries:
+            if b.orbit.a * (1.0 - b.orbit.e) <= 0.5 * (self.body.diameter + b.diameter):
+                raise ValueError(f"bodies ({b.name!r}): periapsis {b.orbit.a * (1 - b.orbit.e):g} m is within the "
+                                 "sum of the radii: the bodies would touch")
+            if b.shape == "file" and b.shape_file and b.shape_file.lower().endswith(".blend"):
+                raise ValueError(f"bodies ({b.name!r}): a .blend shape file is read for the primary only")
+        if self.pointing.target == "barycentre" and self.scene.kind != "flyby":
+            raise ValueError("pointing.target = 'barycentre': only for fly-by scenes (scene.kind = 'flyby')")
+        return self
 
     @model_validator(mode="after")
     def _approach_outside_body(self) -> "ProjectModel":
@@ -629,4 +753,6 @@ class ProjectModel(Section):
         return self
 
 
-SECTIONS = tuple(name for name in ProjectModel.model_fields if name != "schema_version")
+# the form sections; [[bodies]] is an array of tables (one form per entry), not a section form
+ARRAY_SECTIONS = ("bodies",)
+SECTIONS = tuple(name for name in ProjectModel.model_fields if name not in ("schema_version", *ARRAY_SECTIONS))

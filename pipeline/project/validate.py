@@ -63,6 +63,10 @@ def check_unknown_keys(raw: dict, model: type[BaseModel] = ProjectModel, prefix:
         sub = _submodel(fields[key].annotation)
         if sub is not None and isinstance(value, dict):
             check_unknown_keys(value, sub, prefix=f"{path}.")
+        elif sub is not None and key == "bodies" and isinstance(value, list):  # [[bodies]]: each table checked
+            for k, entry in enumerate(value):
+                if isinstance(entry, dict):
+                    check_unknown_keys(entry, sub, prefix=f"{path}[{k}].")
 
 
 def known_field_path(path: str) -> bool:

@@ -17,6 +17,7 @@ from .geometry import (b_plane_direction, camera_from_icrf, flyby_relative, phas
 from .orbit import state_from_elements
 from .pointing import apply_errors, pointing_errors
 from .sampling import frame_times
+from .satellites import COLUMNS as SECONDARY_COLUMNS, barycentre_offset, secondary_columns, secondary_states
 from .states import build_ccsds_scene, build_spice_scene, build_states_scene
 from .table import SceneError, SceneTable, body_rotation, derived_columns, size_facts
 
@@ -43,6 +44,7 @@ COLUMNS = {
     "apparent_diameter_px": "angular diameter of the volume-equivalent sphere [px]",
     "gsd_m": "ground sample distance at the sub-camera point [m/px]",
 }
+# a multiple system ([[bodies]]) adds SECONDARY_COLUMNS (pipeline.scene.satellites.COLUMNS)
 
 
 def approach_direction(enc, body_v_icrf: np.ndarray) -> np.ndarray:
@@ -64,12 +66,16 @@ def build_scene(model, directory=None) -> SceneTable:
         When closest approach lies inside the body.
     """
     if model.scene.kind == "states":
-        return build_states_scene(model)
-    if model.scene.kind == "oem":
-        return build_ccsds_scene(model, directory)
-    if model.scene.kind == "spice":
-        return build_spice_scene(model, directory)
-    return build_flyby_scene(model)
+        table = build_states_scene(model)
+    elif model.scene.kind == "oem":
+        table = build_ccsds_scene(model, directory)
+    elif model.scene.kind == "spice":
+        table = build_spice_scene(model, directory)
+    else:
+        return build_flyby_scene(model)
+    if model.secondaries:  # a multiple system: the secondaries' orbits about the primary, their attitudes
+        secondary_columns(model, table.arrays, *secondary_states(model, table.arrays["t_s"]))
+    return table
 
 
 def build_flyby_scene(model) -> SceneTable:
@@ -93,7 +99,11 @@ def build_flyby_scene(model) -> SceneTable:
         b_dir = b_plane_direction(u, sun_ca, enc.side, enc.b_plane_angle)
     rel_r, rel_v = flyby_relative(t, u, b_dir, enc.distance, enc.speed)
     sun_dir = unit(-body_r)
-    R_nominal = camera_from_icrf(-rel_r, rel_v)
+    secondaries = secondary_states(model, t) if model.secondaries else None
+    aim = rel_r  # the nominal boresight: on the primary's centre, or on the system's barycentre
+    if model.pointing.target == "barycentre" and secondaries is not None:
+        aim = rel_r - barycentre_offset(model, secondaries[0])
+    R_nominal = camera_from_icrf(-aim, rel_v)
     theta, jitter = pointing_errors(t.size, model.pointing)
     R_cam = apply_errors(R_nominal, theta)
     epoch_rot = body.rotation_epoch or enc.date
@@ -107,6 +117,8 @@ def build_flyby_scene(model) -> SceneTable:
         "jitter_rate_radps": jitter, "R_body_from_icrf": R_body,
     }
     derived_columns(model, arrays)
+    if secondaries is not None:
+        secondary_columns(model, arrays, *secondaries)
     facts = {
         "closest_approach_m": float(enc.distance), "closest_approach_tdb": enc.date.text,
         "min_sampled_distance_m": float(arrays["distance_m"].min()), "frames": int(t.size),

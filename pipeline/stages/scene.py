@@ -58,6 +58,18 @@ def truth_mesh(entry):
     return read_ply(entry.file(TRUTH))
 
 
+def secondary_truth_name(k: int) -> str:
+    """File name of the truth mesh of secondary ``k`` (0-based, file order of ``[[bodies]]``)."""
+    return f"truth_secondary_{k + 1}.ply"
+
+
+def secondary_meshes(entry) -> list:
+    """The secondaries' truth meshes of a scene entry (each body-fixed, [m]); empty for one body."""
+    from ..scene.shapes import read_ply
+
+    return [read_ply(entry.file(s["file"])) for s in entry.result.get("secondaries", [])]
+
+
 def body_params(body, exclude: tuple[str, ...]) -> dict:
     """Key parameters of the body section; ``shape_object`` only when set.
 
@@ -68,6 +80,22 @@ def body_params(body, exclude: tuple[str, ...]) -> dict:
     params = section_params(body, exclude=exclude)
     if params.get("shape_object") is None:
         params.pop("shape_object", None)
+    return params
+
+
+def pointing_params(pointing) -> dict:
+    """Key parameters of the pointing section; ``target`` only when it is not the primary (the meaning every
+    project had before the field existed, so their keys stay)."""
+    params = section_params(pointing)
+    if params.get("target") == "primary":
+        params.pop("target")
+    return params
+
+
+def secondary_params(body) -> dict:
+    """Key parameters of a secondary of ``[[bodies]]``: its body fields (name included: it labels its
+    products), role, orbit and rotation; surface fields too (they also key the render stage)."""
+    params = body_params(body, ("shape_file",))
     return params
 
 
@@ -82,6 +110,8 @@ class SceneStage(Stage):
         FRAMES: "float64 per-frame arrays, keys in pipeline.scene.compute.COLUMNS (SI, body-fixed and ICRF)",
         FRAMES_CSV: "scalar per-frame columns with TDB Julian date and UTC time stamps",
         TRUTH: "the truth mesh in the body-fixed frame [m] (binary PLY)",
+        "truth_secondary_*.ply": "a multiple system: truth mesh of each secondary in its own body-fixed frame [m] "
+                                 "(binary PLY; pose per frame in frames.npz)",
         STARS: "stars in view per frame (frame, source_id, u, v, g, v_mag); only when stars are enabled; "
                "synthetic faint stars have ids below -1e15 and g = NaN",
         TRAJECTORY: "CCSDS OEM 2.0 of the spacecraft (heliocentric ICRF, TDB)",
@@ -98,7 +128,7 @@ class SceneStage(Stage):
             **geometry,
             "sampling": section_params(model.sampling),
             "body": body_params(model.body, ("albedo", "albedo_convention", "reflectance", "shape_file")),
-            "pointing": section_params(model.pointing),
+            "pointing": pointing_params(model.pointing),
             "stars": section_params(model.stars),
             "instrument": {k: inst[k] for k in ("width", "height", "pixel_pitch", "focal_length", "aperture",
                                                 "wavelength", "quantum_efficiency")},
@@ -106,6 +136,8 @@ class SceneStage(Stage):
             # auto exposure: stars down to the limiting magnitude of the longest exposure it can choose
             **({"auto_exposure": {"full_well": model.sensor.full_well, "albedo": model.body.albedo}}
                if model.sensor.exposure_mode == "auto" else {}),
+            # a multiple system: the secondaries' shapes, rotation and orbits (absent for one body: same keys)
+            **({"secondaries": [secondary_params(b) for b in model.secondaries]} if model.secondaries else {}),
         }
 
     def input_files(self, project) -> dict[str, Path]:
@@ -114,6 +146,10 @@ class SceneStage(Stage):
 
         source = shape_source(project.model.body, project.directory)
         files = {"shape": source} if source is not None and source.is_file() else {}
+        for k, body in enumerate(project.model.secondaries):  # a multiple system: each secondary's file
+            source = shape_source(body, project.directory)
+            if source is not None and source.is_file():
+                files[f"shape_secondary_{k + 1}"] = source
         scene = project.model.scene
         for name in ("sc_oem", "body_oem", "camera_aem", "body_aem"):  # CCSDS inputs, hashed by content
             if getattr(scene, name, None):
@@ -130,18 +166,27 @@ class SceneStage(Stage):
                 pass  # the scene stage reports it with the kernel's name
         return files
 
-    def _truth(self, ctx: StageContext, gsd_m: float, folder: Path) -> dict:
-        """Build (or reuse) the truth mesh and link ``truth.ply`` into ``folder``; returns its facts."""
+    def _truth(self, ctx: StageContext, gsd_m: float, folder: Path, body=None, name: str = TRUTH) -> dict:
+        """Build (or reuse) the truth mesh of ``body`` (default the primary) and link it into ``folder`` as
+        ``name``; returns its facts."""
         import numpy as np
 
         from ..scene.shapes import build_truth, shape_source, subdivisions_for, write_ply
 
-        body = ctx.model.body
+        body = ctx.model.body if body is None else body
         source = shape_source(body, ctx.project.directory)
         level = subdivisions_for(body.diameter, gsd_m, body.max_faces)[0] if source is None else None
         params = body_params(body, ("albedo", "albedo_convention", "reflectance", "shape_file",
-                                    "pole_ra", "pole_dec", "prime_meridian", "rotation_period", "rotation_epoch"))
-        key = stage_key("truth", TRUTH_VERSION, {"body": params, "level": level}, {}, dict(ctx.inputs))
+                                    "pole_ra", "pole_dec", "prime_meridian", "rotation_period", "rotation_epoch",
+                                    "role", "orbit", "synchronous"))
+        inputs = dict(ctx.inputs)
+        if body is not ctx.model.body:  # a secondary: its own shape file (if any), not the primary's
+            inputs = {k: v for k, v in inputs.items() if k != "shape"}
+            if source is not None and source.is_file():
+                from ..fsutil import sha256_file
+
+                inputs = {"shape": sha256_file(source)}
+        key = stage_key("truth", TRUTH_VERSION, {"body": params, "level": level}, {}, inputs)
         entry = ctx.cache.get(key)
         if entry is None:
             ctx.progress.message(self.name, "truth shape")
@@ -156,11 +201,11 @@ class SceneStage(Stage):
                     "truth_notes": truth.notes,
                 }
             entry = ctx.cache.get(key)
-        ctx.refs["truth"] = key
+        ctx.refs["truth" if name == TRUTH else name] = key
         try:
-            os.link(entry.file(TRUTH), folder / TRUTH)
+            os.link(entry.file(TRUTH), folder / name)
         except OSError:
-            shutil.copy2(entry.file(TRUTH), folder / TRUTH)
+            shutil.copy2(entry.file(TRUTH), folder / name)
         return dict(entry.result)
 
     def _stars(self, ctx: StageContext, arrays, folder: Path) -> dict:
@@ -216,7 +261,7 @@ class SceneStage(Stage):
     def run(self, ctx: StageContext, folder: Path, items) -> dict:
         import numpy as np
 
-        from ..scene.compute import COLUMNS, build_scene
+        from ..scene.compute import COLUMNS, SECONDARY_COLUMNS, build_scene
         from ..scene.ccsds import aem_text
         from ..scene.oem import oem_text
         from ..timescales import astropy_time
@@ -242,6 +287,8 @@ class SceneStage(Stage):
                                                 creation_date=utc[0][:19]))
         ctx.token.check()
         facts.update(self._truth(ctx, float(a["gsd_m"].min()), folder))
+        if ctx.model.secondaries:
+            facts["secondaries"] = self._secondaries(ctx, a, folder)
         if facts["truth_max_radius_m"] >= facts["closest_approach_m"]:
             facts["warnings"].append("closest approach is within the body's largest radius: the spacecraft "
                                      "may pass through the surface")
@@ -250,8 +297,27 @@ class SceneStage(Stage):
             facts.update(self._stars(ctx, a, folder))
             if "star_warning" in facts:
                 facts["warnings"].append(facts.pop("star_warning"))
-        (folder / SCENE_JSON).write_text(json.dumps({"columns": COLUMNS, "facts": facts}, indent=1))
+        columns = {**COLUMNS, **SECONDARY_COLUMNS} if ctx.model.secondaries else COLUMNS
+        (folder / SCENE_JSON).write_text(json.dumps({"columns": columns, "facts": facts}, indent=1))
         return facts
+
+    def _secondaries(self, ctx: StageContext, a: dict, folder: Path) -> list[dict]:
+        """Truth meshes (:func:`secondary_truth_name`) and orbit facts of the secondaries."""
+        import numpy as np
+
+        from ..scene.satellites import period_s
+
+        out = []
+        focal_px = ctx.model.instrument.focal_length / ctx.model.instrument.pixel_pitch
+        for k, body in enumerate(ctx.model.secondaries):
+            ctx.progress.message(self.name, f"truth shape of {body.name}")
+            dist = np.linalg.norm(a["cam_pos_body_m"] - a["sec_pos_body_m"][:, k], axis=-1)
+            gsd = float(((dist - 0.5 * body.diameter) / focal_px).min())
+            truth = self._truth(ctx, gsd, folder, body, secondary_truth_name(k))
+            out.append({"name": body.name, "file": secondary_truth_name(k), "period_s": period_s(body.orbit),
+                        "a_m": body.orbit.a, "min_distance_m": float(dist.min()),
+                        "truth_faces": truth["truth_faces"], "truth_max_radius_m": truth["truth_max_radius_m"]})
+        return out
 
     def report(self, ctx: StageContext, entry) -> list[tuple[str, str]]:
         import numpy as np
@@ -277,6 +343,9 @@ class SceneStage(Stage):
                 ["frames filling the image / sub-pixel", f"{facts['body_fills_frame_frames']} / {facts['sub_pixel_frames']}"],
                 ["truth mesh", f"{facts['truth_faces']} faces, extent "
                  + " x ".join(f"{x:.0f}" for x in facts["truth_extent_m"]) + f" m ({TRUTH})"]]
+        for sec in facts.get("secondaries", []):
+            rows.append([f"secondary {sec['name']}", f"a = {sec['a_m'] / 1e3:.4g} km, P = {sec['period_s'] / 3600:.4g} h, "
+                         f"{sec['truth_faces']} faces ({sec['file']}), closest {sec['min_distance_m'] / 1e3:.4g} km"])
         if "limiting_magnitude_v" in facts:
             rows.append(["stars", f"{facts['stars_per_frame_min']} - {facts['stars_per_frame_max']} per frame; "
                          f"limiting magnitude V = {facts['limiting_magnitude_v']:.2f}"
