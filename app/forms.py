@@ -10,17 +10,41 @@ it does not validate.
 
 from __future__ import annotations
 
-from PySide6.QtCore import Qt, Signal
+from pathlib import Path
+
+from PySide6.QtCore import Qt, QUrl, Signal
+from PySide6.QtGui import QDesktopServices
 from PySide6.QtWidgets import (QCheckBox, QComboBox, QFormLayout, QGroupBox, QHBoxLayout, QLabel, QLineEdit,
                                QScrollArea, QTabWidget, QVBoxLayout, QWidget)
 
 from pipeline.project.schema import SECTIONS, ProjectModel
 
 from .document import DELETE
-from .schema_fields import (FieldSpec, _unwrap_optional, convert_quantity, describe_section, format_value, parse_value,
-                            split_quantity)
+from .schema_fields import (FieldSpec, _unwrap_optional, convert_quantity, describe_section, doc_anchor, format_value,
+                            list_item_model, parse_value, shown_quantity)
 
 ERROR_STYLE = "color: #c62828;"
+
+#: The project-file reference the forms link each field to (generated from the schema, anchors = dotted paths).
+REFERENCE = Path(__file__).resolve().parents[1] / "docs" / "project-file.md"
+
+
+def docs_url(anchor: str) -> QUrl:
+    """URL of a field's entry in docs/project-file.md (``file://.../project-file.md#body.diameter``)."""
+    url = QUrl.fromLocalFile(str(REFERENCE))
+    url.setFragment(anchor)
+    return url
+
+
+def docs_link(anchor: str) -> QLabel:
+    """A small '?' link that opens the field's entry in the project-file reference."""
+    link = QLabel(f'<a href="{docs_url(anchor).toString()}">?</a>')
+    link.setObjectName("docs_link")
+    link.setToolTip(f"open docs/project-file.md#{anchor}")
+    link.setTextInteractionFlags(Qt.LinksAccessibleByMouse)
+    link.linkActivated.connect(lambda href: QDesktopServices.openUrl(QUrl(href)))
+    link.setProperty("anchor", anchor)
+    return link
 
 
 class FieldEditor(QWidget):
@@ -43,8 +67,7 @@ class FieldEditor(QWidget):
         box.setSpacing(1)
         box.addLayout(row)
         box.addWidget(self.error)
-        tip = spec.description + (f" (default: {format_value(spec.default)})" if spec.default is not None else "")
-        self.setToolTip(tip)
+        self.setToolTip(spec.tooltip())
         self.unit = None
         if spec.kind == "bool":
             self.input = QCheckBox()
@@ -63,6 +86,8 @@ class FieldEditor(QWidget):
         row.addWidget(self.input, 1)
         if self.unit is not None:
             row.addWidget(self.unit)
+        self.link = docs_link(spec.anchor)
+        row.addWidget(self.link)
         self._unit_shown = ""
 
     def _emit(self, value) -> None:
@@ -102,7 +127,7 @@ class FieldEditor(QWidget):
                 self.input.setCurrentIndex(max(0, [str(c) for c in self.spec.choices].index(str(shown)))
                                            if str(shown) in [str(c) for c in self.spec.choices] else 0)
             elif self.spec.kind == "quantity":
-                number, unit = split_quantity(shown)
+                number, unit = shown_quantity(shown, self.spec)  # radians shown in degrees
                 if unit and self.unit.findText(unit) < 0:
                     self.unit.addItem(unit)
                 if unit:
@@ -135,27 +160,60 @@ class ProjectForms(QTabWidget):
         super().__init__(parent)
         self.setTabPosition(QTabWidget.West)
         self.setUsesScrollButtons(True)
+        self.tabBar().setElideMode(Qt.ElideNone)  # a section name is never cut ("sensor" was cut to "se...")
         self.editors: dict[str, FieldEditor] = {}
+        self.labels: dict[str, QLabel] = {}
         for section in SECTIONS:
-            # Optional sections ([orbit], [encounter]: fly-by scenes only) have their model inside the Optional
-            model = _unwrap_optional(ProjectModel.model_fields[section].annotation)[0]
+            # Optional sections ([orbit], [encounter]: fly-by scenes only) have their model inside the Optional;
+            # a list of tables ([[bodies]]) has one TOML value editor for the whole array and its item fields' help
+            info = ProjectModel.model_fields[section]
+            model = _unwrap_optional(info.annotation)[0]
+            item = list_item_model(model)
             page = QWidget()
             form = QFormLayout(page)
             form.setFieldGrowthPolicy(QFormLayout.AllNonFixedFieldsGrow)
-            doc = QLabel(model.__doc__.strip().splitlines()[0] if model.__doc__ else "")
+            shown = item or model
+            doc = QLabel(shown.__doc__.strip().splitlines()[0] if getattr(shown, "__doc__", None) else "")
             doc.setWordWrap(True)
             doc.setStyleSheet("color: #555;")
-            form.addRow(doc)
-            self._add_fields(form, describe_section(model, section))
+            head = QHBoxLayout()
+            head.addWidget(doc, 1)
+            head.addWidget(docs_link(doc_anchor(section)))
+            form.addRow(head)
+            if item is not None:
+                self._add_list_section(form, section, info, item)
+            else:
+                self._add_fields(form, describe_section(model, section))
             scroll = QScrollArea()
             scroll.setWidgetResizable(True)
             scroll.setWidget(page)
             self.addTab(scroll, section)
+            self.setTabToolTip(self.count() - 1, f"[{section}]: {doc.text()}")
+
+    def _add_list_section(self, form: QFormLayout, section: str, info, item) -> None:
+        """A section that is an array of tables: one editor for the array, then what each table may hold."""
+        spec = FieldSpec(section, "value", description=info.description or "", title=info.title or "",
+                         default=None, required=info.is_required())
+        editor = FieldEditor(spec)
+        editor.edited.connect(self.edited)
+        self.editors[section] = editor
+        label = QLabel(spec.label + (" *" if spec.required else ""))
+        label.setToolTip(spec.tooltip())
+        form.addRow(label, editor)
+        lines = [f"<b>each [[{section}]] table:</b>"]
+        for child in describe_section(item, section):
+            unit = f" [{child.display_unit}]" if child.dimension else ""
+            lines.append(f"{child.label}{unit} (<code>{child.name}</code>): {child.help}")
+        rows = QLabel("<br>".join(lines))
+        rows.setWordWrap(True)
+        rows.setStyleSheet("color: #555;")
+        form.addRow(rows)
 
     def _add_fields(self, form: QFormLayout, specs: list[FieldSpec]) -> None:
         for spec in specs:
             if spec.kind == "section":
-                group = QGroupBox(spec.path)
+                group = QGroupBox(f"{spec.label} ({spec.path})")
+                group.setToolTip(spec.tooltip())
                 inner = QFormLayout(group)
                 self._add_fields(inner, list(spec.children))
                 form.addRow(group)
@@ -163,9 +221,11 @@ class ProjectForms(QTabWidget):
             editor = FieldEditor(spec)
             editor.edited.connect(self.edited)
             self.editors[spec.path] = editor
-            label = QLabel(spec.name + (" *" if spec.required else ""))
-            label.setToolTip(spec.description)
+            label = QLabel(spec.label + (" *" if spec.required else ""))
+            label.setToolTip(spec.tooltip())
+            label.setBuddy(editor.input)
             form.addRow(label, editor)
+            self.labels[spec.path] = label
 
     def load(self, document) -> None:
         """Show every field of a document's project and clear the messages."""

@@ -48,6 +48,9 @@ class FieldSpec:
         True when the field may be left out even though it has no default (``Optional``).
     children : tuple of FieldSpec
         Fields of a nested ``"section"``.
+    title : str
+        Short label: the schema's ``Field(title=...)`` when set, else the humanised name
+        (``"rotation_period"`` -> ``"Rotation period"``).
     """
 
     path: str
@@ -59,6 +62,7 @@ class FieldSpec:
     dimension: str = ""
     optional: bool = False
     children: tuple = field(default_factory=tuple)
+    title: str = ""
 
     @property
     def name(self) -> str:
@@ -66,12 +70,117 @@ class FieldSpec:
         return self.path.rsplit(".", 1)[-1]
 
     @property
+    def label(self) -> str:
+        """What the form's label shows: the title, else the humanised field name."""
+        return self.title or humanise(self.name)
+
+    @property
     def units(self) -> list[str]:
-        """Unit spellings of a quantity's dimension (ASCII spellings first, duplicates removed)."""
+        """Unit spellings of a quantity's dimension: the display unit first, then ASCII spellings, duplicates
+        removed."""
         if not self.dimension:
             return []
         table = units._UNITS[self.dimension]
-        return [u for u in table if u.isascii()] + [u for u in table if not u.isascii() and u not in ("µm", "μm", "µs", "µrad")]
+        listed = [u for u in table if u.isascii()] + [u for u in table if not u.isascii() and u not in ("µm", "μm", "µs", "µrad")]
+        first = DISPLAY_UNITS.get(self.dimension)
+        return [first] + [u for u in listed if u != first] if first in listed else listed
+
+    @property
+    def display_unit(self) -> str:
+        """Unit a number typed without a written unit is taken in (degrees for angles, else SI)."""
+        return self.units[0] if self.units else ""
+
+    @property
+    def si_unit(self) -> str:
+        """SI unit of a quantity ('' for anything else): what the validated model holds."""
+        return units.si_unit(self.dimension) if self.dimension else ""
+
+    @property
+    def help(self) -> str:
+        """One line of help: the first sentence-line of the description."""
+        return one_line(self.description)
+
+    @property
+    def anchor(self) -> str:
+        """Anchor of the field in docs/project-file.md (``project-file.md#<anchor>``)."""
+        return doc_anchor(self.path)
+
+    def tooltip(self) -> str:
+        """Rich-text tooltip: title and path, unit, the one-line help, the default, the docs anchor."""
+        lines = [f"<b>{_html(self.label)}</b> <code>{_html(self.path)}</code>"]
+        if self.dimension:
+            lines.append(f"unit: {_html(self.display_unit)} (any {self.dimension} unit; held in SI as "
+                         f"{_html(self.si_unit)})")
+        elif self.kind == "choice":
+            lines.append("one of: " + ", ".join(_html(str(c)) for c in self.choices))
+        if self.help:
+            lines.append(_html(self.help))
+        if self.required:
+            lines.append("required")
+        elif self.default is not None and self.kind != "section":
+            lines.append(f"default: {_html(format_value(self.default))}")
+        lines.append(f"docs: project-file.md#{self.anchor}")
+        return "<br>".join(lines)
+
+
+#: Display unit of a dimension when it is not SI: angles are read and typed in degrees (the model still
+#: holds radians, the unit conversion being done once by the validator).
+DISPLAY_UNITS = {"angle": "deg", "angular_rate": "deg/s"}
+
+#: Written units converted to the display unit when shown (the others, e.g. arcsec, are kept as written).
+_CONVERT_SHOWN = {"angle": ("rad", "mrad", "urad", "µrad", "μrad"), "angular_rate": ("rad/s",)}
+
+
+def humanise(name: str) -> str:
+    """``"rotation_period"`` -> ``"Rotation period"``; single letters and mixed-case names (``"Omega"``,
+    ``"M"``) are kept as written, since their case is their meaning."""
+    if name in _GREEK:
+        return _GREEK[name]
+    if len(name) <= 2 or (name != name.lower()):
+        return name
+    words = [_ACRONYMS.get(w, w) for w in name.replace("_", " ").split()]
+    return " ".join([words[0][:1].upper() + words[0][1:]] + words[1:]) if words else name
+
+
+#: Field names that are Greek letters (``omega`` and ``Omega`` are different orbital elements).
+_GREEK = {"omega": "ω", "Omega": "Ω", "mu": "μ", "alpha": "α", "beta": "β", "gamma": "γ", "delta": "δ",
+          "theta": "θ", "phi": "φ", "rho": "ρ", "sigma": "σ", "tau": "τ", "lambda_": "λ"}
+
+#: Words of field names written as they are spoken (``pole_ra`` -> "Pole RA").
+_ACRONYMS = {"ra": "RA", "dec": "Dec", "psf": "PSF", "qe": "QE", "rgb": "RGB", "rd": "RD", "mvs": "MVS",
+             "sgbm": "SGBM", "oem": "OEM", "aem": "AEM", "spice": "SPICE", "gsd": "GSD", "sc": "S/C", "id": "ID",
+             "utc": "UTC", "tdb": "TDB", "rms": "RMS", "ccsds": "CCSDS"}
+
+
+def one_line(text: str) -> str:
+    """First line of a description, cut after its first sentence when the line is long."""
+    line = (text or "").strip().splitlines()[0].strip() if (text or "").strip() else ""
+    if len(line) > 160:
+        cut = re.search(r"(?<=[a-z0-9)\]])[.;:] ", line)
+        if cut and cut.start() > 20:
+            line = line[:cut.start() + 1]
+    return line
+
+
+def doc_anchor(path: str) -> str:
+    """Anchor id of a field in docs/project-file.md (the dotted path, also used by the reference)."""
+    return path
+
+
+def shown_quantity(value: Any, spec: "FieldSpec") -> tuple[str, str]:
+    """Number and unit a quantity editor shows for a written value: angles written in radians are shown in
+    degrees (display only: the file keeps what was written until the field is edited)."""
+    number, unit = split_quantity(value)
+    if unit and unit in _CONVERT_SHOWN.get(spec.dimension, ()) and number:
+        try:
+            return convert_quantity(number, unit, spec.display_unit, spec.dimension), spec.display_unit
+        except (ValueError, KeyError):
+            pass
+    return number, unit
+
+
+def _html(text: str) -> str:
+    return text.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
 
 
 def _dimension(metadata) -> str:
@@ -95,6 +204,16 @@ def _unwrap_optional(annotation) -> tuple[Any, bool]:
         if len(args) == 1:
             return args[0], True
     return annotation, False
+
+
+def list_item_model(annotation) -> type[BaseModel] | None:
+    """The table model of an array-of-tables annotation (``list[BodyModel]``: ``[[bodies]]``), else None."""
+    annotation = _unwrap_optional(annotation)[0]
+    if get_origin(annotation) in (list, tuple):
+        args = [a for a in get_args(annotation) if a is not Ellipsis]
+        if len(args) == 1 and isinstance(args[0], type) and issubclass(args[0], BaseModel):
+            return args[0]
+    return None
 
 
 def _default(info) -> Any:
@@ -126,7 +245,7 @@ def describe_section(model: type[BaseModel], prefix: str) -> list[FieldSpec]:
         path = f"{prefix}.{name}"
         annotation, optional = _unwrap_optional(info.annotation)
         common = dict(description=info.description or "", default=_default(info),
-                      required=info.is_required(), optional=optional)
+                      required=info.is_required(), optional=optional, title=info.title or "")
         if isinstance(annotation, type) and issubclass(annotation, BaseModel):
             specs.append(FieldSpec(path, "section", children=tuple(describe_section(annotation, path)), **common))
         elif annotation is bool:

@@ -52,19 +52,38 @@ def render() -> str:
         model = _submodel(sinfo.annotation)
         if model is None:
             continue
-        lines += [f"## [{section}]", "", (model.__doc__ or "").strip().splitlines()[0], "",
-                  "| key | default | description |", "|---|---|---|"]
-        for name, info in model.model_fields.items():
-            extra = info.json_schema_extra if isinstance(info.json_schema_extra, dict) else {}
-            desc = (info.description or "").replace("|", "\\|")
-            if extra.get("affects_output") is False:
-                desc = (desc + " *(cosmetic)*").strip()
-            choices = _choices(info)
-            if choices is not None:
-                desc = (desc + " One of: " + ", ".join(f"`{c}`" for c in choices.values()) + ".").strip()
-            lines.append(f"| `{name}` | {_default(info)} | {desc} |")
-        lines.append("")
+        lines += _table(section, model, "##")
     return "\n".join(lines)
+
+
+def _table(path: str, model, level: str) -> list[str]:
+    """A section's heading and key table, then one sub-heading per nested table (e.g. compression.downlink).
+
+    Every heading and key row carries an ``<a id="dotted.path">`` anchor: the GUI's forms link each field
+    to ``project-file.md#dotted.path`` (tests/test_gui_forms.py checks every such anchor exists).
+    """
+    lines = [f'{level} <a id="{path}"></a>[{path}]', "", (model.__doc__ or "").strip().splitlines()[0], "",
+             "| key | default | description |", "|---|---|---|"]
+    nested = []
+    for name, info in model.model_fields.items():
+        extra = info.json_schema_extra if isinstance(info.json_schema_extra, dict) else {}
+        desc = (info.description or "").replace("|", "\\|")
+        if info.title:
+            desc = f"**{info.title}.** {desc}".strip()
+        if extra.get("affects_output") is False:
+            desc = (desc + " *(cosmetic)*").strip()
+        choices = _choices(info)
+        if choices is not None:
+            desc = (desc + " One of: " + ", ".join(f"`{c}`" for c in choices.values()) + ".").strip()
+        sub = _submodel(info.annotation)
+        if sub is not None:
+            desc = (desc + f" See [{path}.{name}](#{path}.{name}).").strip()
+            nested.append((f"{path}.{name}", sub))
+        lines.append(f'| <a id="{path}.{name}"></a>`{name}` | {_default(info)} | {desc} |')
+    lines.append("")
+    for sub_path, sub in nested:
+        lines += _table(sub_path, sub, level + "#")
+    return lines
 
 
 if __name__ == "__main__":

@@ -117,13 +117,13 @@ class Orbit(Section):
     epoch: EpochField = Field(..., description="Epoch of the elements (with time scale).")
     a: quantity("length", nonzero=True, sane=(1e7, 1e16, "a heliocentric orbit between 10 000 km and about "
                                                         "67 000 au")) = Field(
-        ..., description="Semi-major axis [m]; negative for e > 1.")
-    e: number(ge=0, le=1e3) = Field(..., description="Eccentricity.")
-    i: Inclination = Field(..., description="Inclination [rad].")
-    omega: Angle = Field(..., description="Argument of periapsis [rad].")
-    Omega: Angle = Field(..., description="Longitude of the ascending node [rad].")
-    M: Angle = Field(..., description="Mean anomaly at epoch [rad].")
-    mu: quantity("gm", gt=0) = Field("1.32712440018e20 m3/s2", description="GM of the central body [m^3/s^2].")
+        ..., title="Semi-major axis a", description="Semi-major axis [m]; negative for e > 1.")
+    e: number(ge=0, le=1e3) = Field(..., title="Eccentricity e", description="Eccentricity.")
+    i: Inclination = Field(..., title="Inclination i", description="Inclination [rad].")
+    omega: Angle = Field(..., title="Argument of periapsis ω", description="Argument of periapsis [rad].")
+    Omega: Angle = Field(..., title="Ascending node Ω", description="Longitude of the ascending node [rad].")
+    M: Angle = Field(..., title="Mean anomaly M", description="Mean anomaly at epoch [rad].")
+    mu: quantity("gm", gt=0) = Field("1.32712440018e20 m3/s2", title="GM μ", description="GM of the central body [m^3/s^2].")
 
     @model_validator(mode="after")
     def _a_consistent_with_e(self) -> "Orbit":
