@@ -15,6 +15,7 @@ from pipeline.render.photometry import limiting_magnitude
 from pipeline.stage import compute_key
 from pipeline.stages import default_graph
 
+from conftest import registered
 from test_toy_engine import SPHERE, SplatEngine
 
 AU = 1.495978707e11
@@ -77,9 +78,8 @@ class _SampledSplat(SplatEngine):
 def sampled_engine():
     from pipeline.render.engines import ENGINES
 
-    ENGINES.register(_SampledSplat)
-    yield ENGINES.get("toy_sampled")
-    ENGINES.unregister("toy_sampled")
+    with registered(ENGINES, _SampledSplat) as backend:
+        yield backend
 
 
 def test_compose_reports_the_ratio_and_limit_at_the_exposure_used(sampled_engine, quick_copy, tmp_path):

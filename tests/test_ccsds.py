@@ -133,15 +133,11 @@ def test_every_example_validates_and_the_oem_example_matches_its_source(capsys):
     from pipeline import cli
     from pipeline.project import load_project
 
-    from conftest import EXAMPLES
+    from conftest import EXAMPLES, assert_scene_matches_quick
 
     for path in sorted(EXAMPLES.glob("*.sispo")):
         assert cli.main(["validate", str(path)]) == 0, path
     capsys.readouterr()
     oem = load_project(EXAMPLES / "oem_flyby.sispo")
-    a = build_scene(oem.model, oem.directory).arrays
-    ref = build_scene(load_project(EXAMPLES / "quick.sispo").model).arrays
-    assert np.abs(a["rel_r_m"] - ref["rel_r_m"]).max() < 1e-3  # metres
-    d = np.einsum("nij,nkj->nik", a["R_cam_from_icrf"], ref["R_cam_from_icrf"])
-    angle = np.arccos(np.clip((np.trace(d, axis1=1, axis2=2) - 1) / 2, -1, 1))
-    assert math.degrees(angle.max()) * 3600 < 3.0  # arcsec (slerp between 0.25 s attitudes)
+    # the AEM is slerped between 0.25 s attitudes
+    assert_scene_matches_quick(build_scene(oem.model, oem.directory).arrays, arcsec=3.0)

@@ -11,6 +11,8 @@ from pipeline.evaluate import align, metrics, visibility  # noqa: E402
 from pipeline.evaluate.distance import MeshDistance, brute_force_distance, closest_on_triangles  # noqa: E402
 from pipeline.reconstruct.frames import Intrinsics  # noqa: E402
 
+from conftest import look_at_origin  # noqa: E402
+
 
 def _rot(axis, angle):
     from scipy.spatial.transform import Rotation
@@ -59,13 +61,7 @@ def test_signed_distance_of_a_sphere_and_vertex_to_vertex_is_not_used():
 def _cameras_on_a_line(n=12):
     """A straight fly-by: collinear centres along x at y = -20 km, all looking at the origin."""
     centres = np.stack([np.linspace(-8000, 8000, n), np.full(n, -20000.0), np.zeros(n)], axis=1)
-    R = []
-    for c in centres:
-        z = -c / np.linalg.norm(c)
-        x = np.cross([0, 0, 1.0], z)
-        x /= np.linalg.norm(x)
-        R.append(np.stack([x, np.cross(z, x), z]))
-    return np.array(R), centres
+    return look_at_origin(centres), centres
 
 
 def test_alignment_from_cameras_recovers_a_similarity_with_collinear_centres():

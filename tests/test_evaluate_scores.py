@@ -17,6 +17,8 @@ from pipeline.evaluate.distance import MeshDistance  # noqa: E402
 from pipeline.evaluate.figures import vertex_normals  # noqa: E402
 from pipeline.evaluate.tracks import mirror_check  # noqa: E402
 
+from conftest import look_at_origin  # noqa: E402
+
 RADIUS = 400.0
 
 
@@ -29,13 +31,7 @@ def _rot(axis, angle):
 def _flyby(n=12):
     """Cameras on a straight line 6 km from the body (y < 0), all looking at the origin."""
     centres = np.stack([np.linspace(-3000, 3000, n), np.full(n, -6000.0), np.full(n, 500.0)], axis=1)
-    R = []
-    for c in centres:
-        z = -c / np.linalg.norm(c)
-        x = np.cross([0, 0, 1.0], z)
-        x /= np.linalg.norm(x)
-        R.append(np.stack([x, np.cross(z, x), z]))
-    return np.array(R), centres
+    return look_at_origin(centres), centres
 
 
 @pytest.fixture(scope="module")

@@ -6,17 +6,13 @@ cases of the small project, ``sispo --batch``); the outcome must be exit 0 or ex
 
 from __future__ import annotations
 
-import io
 import tomllib
-from contextlib import redirect_stderr, redirect_stdout
 from pathlib import Path
 
 import tomlkit
 from hypothesis import HealthCheck, given, settings, strategies as st
 
-from pipeline import cli
-
-from conftest import EXAMPLES
+from conftest import EXAMPLES, run_cli
 
 TEXTS = {p.name: p.read_text() for p in sorted(EXAMPLES.glob("*.sispo"))}
 LEAVES = {
@@ -47,14 +43,6 @@ def _mutate(data, name, choice, value, key):
     return tomlkit.dumps(doc)
 
 
-def _run(argv) -> tuple[int, str]:
-    err = io.StringIO()
-    with redirect_stderr(err), redirect_stdout(io.StringIO()):
-        try:
-            code = cli.main(argv)
-        except SystemExit as exc:
-            code = exc.code
-    return code, err.getvalue()
 
 
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
@@ -75,7 +63,7 @@ def test_mutated_projects_fail_cleanly(tmp_path_factory, name, choice, value, ke
     run_it = batch == 0 and name == "quick.sispo"  # full runs only of the small project (others: validation)
     argv = ["validate", str(path)] if not run_it else ["--batch", str(path), "-q", "--cache", str(shared_cache),
                                                     "--stages", "scene"]
-    code, err = _run(argv)
+    code, err = run_cli(argv)
     assert "Traceback" not in err
     # validation never runs a stage: 0 (valid) or 2 (invalid, one line); a batch run may also fail a stage (3)
     assert code in ((0, 2) if argv[0] == "validate" else (0, 2, 3)), (code, err)
@@ -99,7 +87,7 @@ NESTERS = st.sampled_from([
 def test_deep_nesting_fails_cleanly(tmp_path_factory, depth, nester):
     path = tmp_path_factory.mktemp("deep") / "deep.sispo"
     path.write_text(TEXTS["quick.sispo"] + "\n" + nester(depth) + "\n")
-    code, err = _run(["validate", str(path)])
+    code, err = run_cli(["validate", str(path)])
     assert code == 2 and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
     assert "nesting too deep" in err
 
@@ -122,7 +110,7 @@ def test_absurd_finite_values_fail_cleanly(tmp_path_factory, field, exponent, ma
     doc[section][key] = f"{mantissa:.3f}e{exponent} {unit}"
     path = tmp_path_factory.mktemp("absurd") / "absurd.sispo"
     path.write_text(tomlkit.dumps(doc))
-    code, err = _run(["validate", str(path)])
+    code, err = run_cli(["validate", str(path)])
     assert code == 2 and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
     assert field in err or field.split(".")[0] in err, err
 
@@ -137,7 +125,7 @@ def test_input_paths_fail_cleanly(tmp_path_factory, value):
     doc["body"]["shape_file"] = value
     path = tmp_path_factory.mktemp("paths") / "paths.sispo"
     path.write_text(tomlkit.dumps(doc))
-    code, err = _run(["validate", str(path)])
+    code, err = run_cli(["validate", str(path)])
     assert "Traceback" not in err
     if code == 0:  # a name inside the project folder (not there yet: the scene stage names it) is fine
         resolved = (path.parent / value).resolve()

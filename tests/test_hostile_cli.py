@@ -4,31 +4,21 @@ line, nothing created before the arguments are checked; refs keyed by the projec
 from __future__ import annotations
 
 import errno
-import io
 import json
 import shutil
-from contextlib import redirect_stderr, redirect_stdout
 from pathlib import Path
 
 import pytest
 
-from pipeline import batch, cli
+from pipeline import batch
 from pipeline.batch import ref_name, run_batch
 from pipeline.cache import Cache
 from pipeline.project import load_project
 
-from conftest import EXAMPLES, replace_line
+from conftest import EXAMPLES, replace_line, run_cli
 from graph_stages import make_graph
 
 
-def _cli(argv) -> tuple[int, str]:
-    err = io.StringIO()
-    with redirect_stderr(err), redirect_stdout(io.StringIO()):
-        try:
-            code = cli.main(argv)
-        except SystemExit as exc:
-            code = exc.code
-    return code, err.getvalue()
 
 
 def _one_line(err: str) -> str:
@@ -50,7 +40,7 @@ DEEP = {
 def test_deep_nesting_is_refused_in_one_line(tmp_path, case):
     path = tmp_path / "deep.sispo"
     path.write_text(EXAMPLES.joinpath("quick.sispo").read_text() + "\n" + DEEP[case] + "\n")
-    code, err = _cli(["validate", str(path)])
+    code, err = run_cli(["validate", str(path)])
     assert code == 2 and "nesting too deep" in _one_line(err)
 
 
@@ -62,7 +52,7 @@ def test_cache_or_out_that_is_a_file_is_refused_before_anything_is_created(quick
                        (["--cache", str(a_file / "sub"), "--out", str(out)], "cache folder"),
                        (["--cache", str(cache), "--out", str(a_file)], "output folder"),
                        (["--cache", str(cache), "--out", str(a_file / "sub")], "output folder")):
-        code, err = _cli(["--batch", str(quick_copy), "-q", "--stages", "scene", *argv])
+        code, err = run_cli(["--batch", str(quick_copy), "-q", "--stages", "scene", *argv])
         line = _one_line(err)
         assert code == 2 and what in line and "is a file" in line, line
         assert not out.exists() and not cache.exists()
@@ -82,7 +72,7 @@ def _disk_full_on(names):
 def test_disk_full_while_writing_the_report_is_exit_3_with_a_manifest(quick_copy, tmp_path, monkeypatch):
     monkeypatch.setattr(batch, "atomic_write_text", _disk_full_on({"report.html"}))
     out = tmp_path / "o"
-    code, err = _cli(["--batch", str(quick_copy), "-q", "--stages", "scene", "--cache", str(tmp_path / "c"),
+    code, err = run_cli(["--batch", str(quick_copy), "-q", "--stages", "scene", "--cache", str(tmp_path / "c"),
                       "--out", str(out)])
     assert code == 3 and "Traceback" not in err and "No space left on device" in err
     manifest = json.loads((out / "manifest.json").read_text())
@@ -91,7 +81,7 @@ def test_disk_full_while_writing_the_report_is_exit_3_with_a_manifest(quick_copy
 
 def test_disk_full_everywhere_is_exit_3_in_one_line(quick_copy, tmp_path, monkeypatch):
     monkeypatch.setattr(batch, "atomic_write_text", _disk_full_on({"report.html", "manifest.json", "summary.json"}))
-    code, err = _cli(["--batch", str(quick_copy), "-q", "--stages", "scene", "--cache", str(tmp_path / "c"),
+    code, err = run_cli(["--batch", str(quick_copy), "-q", "--stages", "scene", "--cache", str(tmp_path / "c"),
                       "--out", str(tmp_path / "o")])
     assert code == 3 and "Traceback" not in err and "No space left on device" in err
 
@@ -100,7 +90,7 @@ def test_disk_full_in_the_cache_ref_is_exit_3(quick_copy, tmp_path, monkeypatch)
     import pipeline.cache as cache_mod
 
     monkeypatch.setattr(cache_mod, "atomic_write_text", _disk_full_on({f"{ref_name(load_project(quick_copy))}.json"}))
-    code, err = _cli(["--batch", str(quick_copy), "-q", "--stages", "scene", "--cache", str(tmp_path / "c"),
+    code, err = run_cli(["--batch", str(quick_copy), "-q", "--stages", "scene", "--cache", str(tmp_path / "c"),
                       "--out", str(tmp_path / "o")])
     assert code == 3 and "No space left on device" in _one_line(err)
 
@@ -156,14 +146,14 @@ def test_gc_during_a_running_batch_removes_nothing_it_uses(quick_copy, tmp_path)
                 break
             assert proc.poll() is None, "the batch ended before gc could run beside it"
             time.sleep(0.05)
-        code, err = _cli(["cache", "gc", "--cache", str(cache_dir)])
+        code, err = run_cli(["cache", "gc", "--cache", str(cache_dir)])
         assert code == 3 and "in use" in _one_line(err)
         assert proc.poll() is None  # gc ran while the batch was still going
     finally:
         assert proc.wait(120) == 0
     assert (out / "finished").exists()
     assert len(list((out / "stages" / "pixels" / "items").iterdir())) == 40  # no frame lost to gc
-    assert _cli(["cache", "gc", "--cache", str(cache_dir)])[0] == 0  # after the run: gc runs, keeps what is used
+    assert run_cli(["cache", "gc", "--cache", str(cache_dir)])[0] == 0  # after the run: gc runs, keeps what is used
     _, rec = _run_graph(quick_copy, cache_dir, tmp_path / "o2")
     assert all(r.cache_hit for r in rec.values())
 
@@ -195,7 +185,7 @@ def test_cache_commands_on_a_file_fail_in_one_line(tmp_path):
     a_file = tmp_path / "a-file"
     a_file.write_text("x")
     for action in ("info", "gc", "verify"):
-        code, err = _cli(["cache", action, "--cache", str(a_file)])
+        code, err = run_cli(["cache", action, "--cache", str(a_file)])
         assert code == 2 and "cache folder" in _one_line(err), err
 
 
@@ -213,6 +203,6 @@ def test_gc_without_file_locks_removes_nothing_and_says_why(tmp_path, monkeypatc
         raise OSError(37, "No locks available")
 
     monkeypatch.setattr(cache_mod.fcntl, "flock", no_locks)
-    code, err = _cli(["cache", "gc", "--cache", str(tmp_path / "c")])
+    code, err = run_cli(["cache", "gc", "--cache", str(tmp_path / "c")])
     assert code == 3 and "cannot lock" in _one_line(err) and orphan.exists()
     assert fcntl is not None

@@ -4,7 +4,6 @@ kernel, a meta-kernel), read back by the scene; references are the states and ro
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 import pytest
@@ -17,35 +16,15 @@ from pipeline.scene.orbit import state_from_elements
 from pipeline.scene.spice import et_of
 from pipeline.timescales import parse_epoch
 
+from conftest import EXAMPLES, assert_scene_matches_quick
+
 spiceypy = pytest.importorskip("spiceypy")
 
 EPOCH = parse_epoch("2020-01-01T00:00:00 TDB")
 EL = (1.5e11, 0.3, 0.1, 1.0, 2.0, 0.5, 1.32712440018e20)
-SCLK = r"""KPL/SCLK
-\begindata
-SCLK_KERNEL_ID           = ( @2000-01-01/00:00:00 )
-SCLK_DATA_TYPE_999       = ( 1 )
-SCLK01_TIME_SYSTEM_999   = ( 1 )
-SCLK01_N_FIELDS_999      = ( 1 )
-SCLK01_MODULI_999        = ( 100000000000 )
-SCLK01_OFFSETS_999       = ( 0 )
-SCLK01_OUTPUT_DELIM_999  = ( 1 )
-SCLK_PARTITION_START_999 = ( 0.0 )
-SCLK_PARTITION_END_999   = ( 99999999999.0 )
-SCLK01_COEFFICIENTS_999  = ( 0.0 0.0 1.0 )
-\begintext
-"""
-FK = r"""KPL/FK
-\begindata
-FRAME_SC_CAMERA          = -999100
-FRAME_-999100_NAME       = 'SC_CAMERA'
-FRAME_-999100_CLASS      = 3
-FRAME_-999100_CLASS_ID   = -999100
-FRAME_-999100_CENTER     = -999
-CK_-999100_SCLK          = -999
-CK_-999100_SPK           = -999
-\begintext
-"""
+# the example's own SCLK and frames kernels (one text for both): the tests write the SPK and CK around them
+SCLK = (EXAMPLES / "spice_flyby.tsc").read_text()
+FK = (EXAMPLES / "spice_flyby.tf").read_text()
 AXIS = np.array([0.2, 0.5, -0.8]) / np.linalg.norm([0.2, 0.5, -0.8])
 RATE = 0.01  # rad/s
 
@@ -128,12 +107,6 @@ def test_spice_errors_are_one_line_scene_errors(kernels):
 def test_the_spice_example_matches_its_source():
     from pipeline.project import load_project
 
-    from conftest import EXAMPLES
-
     spice = load_project(EXAMPLES / "spice_flyby.sispo")
-    a = build_scene(spice.model, spice.directory).arrays
-    ref = build_scene(load_project(EXAMPLES / "quick.sispo").model).arrays
-    assert np.abs(a["rel_r_m"] - ref["rel_r_m"]).max() < 1e-3  # metres
-    d = np.einsum("nij,nkj->nik", a["R_cam_from_icrf"], ref["R_cam_from_icrf"])
-    angle = np.arccos(np.clip((np.trace(d, axis1=1, axis2=2) - 1) / 2, -1, 1))
-    assert math.degrees(angle.max()) * 3600 < 3.0  # arcsec (CK type 3 interpolates between 0.25 s attitudes)
+    # CK type 3 interpolates between 0.25 s attitudes
+    assert_scene_matches_quick(build_scene(spice.model, spice.directory).arrays, arcsec=3.0)

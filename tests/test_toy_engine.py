@@ -23,6 +23,7 @@ from pipeline.render.images import write_exr
 from pipeline.stages import default_graph
 from pipeline.stage import compute_key
 
+from conftest import registered
 from render_helpers import assert_lambert_sphere_flux
 
 
@@ -72,9 +73,8 @@ class SplatEngine(RenderEngine):
 
 @pytest.fixture
 def toy_engine():
-    ENGINES.register(SplatEngine)
-    yield ENGINES.get("toy_splat")
-    ENGINES.unregister("toy_splat")
+    with registered(ENGINES, SplatEngine) as backend:
+        yield backend
 
 
 SPHERE = {"body.axis_ratios": [1.0, 1.0], "body.relief": 0.0, "body.craters": 0, "body.boulders": 0,

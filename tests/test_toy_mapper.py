@@ -15,6 +15,8 @@ from pipeline.batch import run_batch
 from pipeline.project import ProjectError, load_project
 from pipeline.reconstruct.mappers import MAPPERS, Mapper
 
+from conftest import registered
+
 OFFSET_M = np.array([100.0, 0.0, 0.0])
 
 
@@ -34,9 +36,8 @@ class OffsetNavigationMapper(Mapper):
 
 @pytest.fixture
 def toy_mapper():
-    MAPPERS.register(OffsetNavigationMapper)
-    yield MAPPERS.get("toy_offset_nav")
-    MAPPERS.unregister("toy_offset_nav")
+    with registered(MAPPERS, OffsetNavigationMapper) as backend:
+        yield backend
 
 
 def test_toy_mapper_from_one_file_is_run_and_chosen_by_its_kind(toy_mapper, quick_copy, tmp_path):

@@ -172,6 +172,21 @@ def parse_oem(text: str, where: str = "OEM") -> Ephemeris:
                      object_name=" / ".join(sorted(n for n in names if n)), notes=notes)
 
 
+def _bracket(te: np.ndarray, t_s, where: str, what: str) -> tuple[np.ndarray, np.ndarray]:
+    """Times ``t_s`` as float64 and the index of the file sample at or before each (clipped to the last interval).
+
+    Raises
+    ------
+    CcsdsError
+        For a time outside the file's span ``te`` (no extrapolation); ``what`` names the samples in the message.
+    """
+    t = np.asarray(t_s, dtype=np.float64)
+    if t.min() < te[0] - 1e-6 or t.max() > te[-1] + 1e-6:
+        raise CcsdsError(f"{where}: frames from {t.min():.6g} s to {t.max():.6g} s after scene.epoch lie outside the "
+                         f"file's {what} ({te[0]:.6g} s to {te[-1]:.6g} s); no extrapolation")
+    return t, np.clip(np.searchsorted(te, t, side="right") - 1, 0, max(te.size - 2, 0))
+
+
 def interpolate_states(eph: Ephemeris, jd1: float, jd2: float, t_s: np.ndarray, where: str = "OEM"):
     """Positions and velocities at TDB seconds ``t_s`` from (jd1, jd2): cubic Hermite between the bracketing states.
 
@@ -181,13 +196,9 @@ def interpolate_states(eph: Ephemeris, jd1: float, jd2: float, t_s: np.ndarray, 
         For a time outside the file's span (no extrapolation).
     """
     te = eph.seconds(jd1, jd2)
-    t = np.asarray(t_s, dtype=np.float64)
-    if t.min() < te[0] - 1e-6 or t.max() > te[-1] + 1e-6:
-        raise CcsdsError(f"{where}: frames from {t.min():.6g} s to {t.max():.6g} s after scene.epoch lie outside the "
-                         f"file's states ({te[0]:.6g} s to {te[-1]:.6g} s); no extrapolation")
+    t, k = _bracket(te, t_s, where, "states")
     if te.size == 1:
         return np.repeat(eph.r_m, t.size, axis=0), np.repeat(eph.v_mps, t.size, axis=0)
-    k = np.clip(np.searchsorted(te, t, side="right") - 1, 0, te.size - 2)
     h = (te[k + 1] - te[k])[:, None]
     s = ((t - te[k])[:, None]) / h
     p0, p1, m0, m1 = eph.r_m[k], eph.r_m[k + 1], eph.v_mps[k] * h, eph.v_mps[k + 1] * h
@@ -250,13 +261,9 @@ def parse_aem(text: str, where: str = "AEM") -> AttitudeEphemeris:
 def interpolate_attitude(att: AttitudeEphemeris, jd1: float, jd2: float, t_s: np.ndarray, where: str = "AEM"):
     """``R_B_from_A`` (n, 3, 3) at TDB seconds ``t_s`` from (jd1, jd2), slerp between the bracketing quaternions."""
     te = att.seconds(jd1, jd2)
-    t = np.asarray(t_s, dtype=np.float64)
-    if t.min() < te[0] - 1e-6 or t.max() > te[-1] + 1e-6:
-        raise CcsdsError(f"{where}: frames from {t.min():.6g} s to {t.max():.6g} s after scene.epoch lie outside the "
-                         f"file's attitudes ({te[0]:.6g} s to {te[-1]:.6g} s); no extrapolation")
+    t, k = _bracket(te, t_s, where, "attitudes")
     if te.size == 1:
         return np.repeat(matrix_from_quaternion(att.quaternions), t.size, axis=0)
-    k = np.clip(np.searchsorted(te, t, side="right") - 1, 0, te.size - 2)
     s = (t - te[k]) / (te[k + 1] - te[k])
     q0, q1 = att.quaternions[k], att.quaternions[k + 1].copy()
     dot = np.sum(q0 * q1, axis=-1)
