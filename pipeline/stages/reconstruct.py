@@ -162,7 +162,11 @@ class ReconstructStage(Stage):
                 camera = next(iter(model.cameras.values()))
                 result["camera"] = {"model": intr.model, "intrinsics": cfg.intrinsics,
                                     "params": [float(v) for v in camera.params],
-                                    "given": [float(v) for v in intr.colmap_params().split(",")]}
+                                    "given": [float(v) for v in intr.colmap_params().split(",")],
+                                    # the simulation's coefficients (k1, k2, p1, p2, k3): a diagnostic under 'estimate'
+                                    "true": [ctx.model.optics.k1, ctx.model.optics.k2, ctx.model.optics.p1,
+                                             ctx.model.optics.p2, ctx.model.optics.k3] if ctx.model.optics.enabled
+                                    else [0.0] * 5}
                 dense_images, dense_intr = undistort_folder(images, work / "undistorted", intr.model,
                                                             camera.params), intr.pinhole
             products.update(self._surface(ctx, folder, work, arrays, dense_images, dense_intr, result["notes"],
@@ -277,6 +281,7 @@ class ReconstructStage(Stage):
             ["verified pairs", r["verified_pairs"]], ["sparse points", r["points"]],
             ["dense points", r["dense_points"]], ["mesh vertices / faces", f"{r['mesh_vertices']} / {r['mesh_faces']}"],
             ["watertight surface faces (before trimming; not scored)", r.get("watertight_faces", "–")],
+            *([["camera (COLMAP)", _camera_text(r["camera"])]] if r.get("camera") else []),
         ])
         body += rep.table(["step", "time [s]"], [[k[:-2], f"{v:.2f}"] for k, v in r["timings_s"].items()], (1,))
         for line in r["diagnoses"] + r["notes"]:
@@ -285,6 +290,20 @@ class ReconstructStage(Stage):
 
     def summary(self, entry) -> dict:
         r = entry.result
-        keys = ("chosen", "frames", "received", "registered", "points", "dense_points", "mesh_vertices", "mesh_faces",
+        if r.get("camera"):  # only with an [optics] distortion (or intrinsics = 'estimate')
+            return {**{k: r.get(k) for k in SUMMARY_KEYS}, "camera": r["camera"]}
+        return {k: r.get(k) for k in SUMMARY_KEYS}
+
+
+SUMMARY_KEYS = ("chosen", "frames", "received", "registered", "points", "dense_points", "mesh_vertices", "mesh_faces",
                 "keypoints_mean", "diagnoses")
-        return {k: r.get(k) for k in keys}
+
+
+def _camera_text(camera: dict) -> str:
+    """The chosen model's distortion against the one given (known: equal; estimate: refined from zero)."""
+    names = ("k1", "k2", "p1", "p2", "k3")
+    got, true = camera["params"][4:9], camera["true"]
+    pairs = ", ".join(f"{n} = {g:.4g}" + ("" if camera["intrinsics"] == "known" else f" (simulated {t:.4g})")
+                      for n, g, t in zip(names, got, true))
+    how = "given and fixed" if camera["intrinsics"] == "known" else "estimated by bundle adjustment"
+    return f"{camera['model']}, distortion {how}: {pairs}"
