@@ -89,3 +89,20 @@ def test_optics_on_changes_the_frames_and_records_its_cost(runs):
     assert float(np.median(lens)) > float(np.median(plain))  # the glare veil covers the sky
     report = (runs["on"] / "report.html").read_text()
     assert "Camera optics" in report and "cost per frame" in report
+
+
+CHANGED = {"k1": -1.0, "k2": 0.5, "k3": 2.0, "p1": 1e-4, "p2": -1e-4, "vignetting": "cos4",
+           "vignetting_profile": [["0 deg", 1.0], ["3 deg", 0.9]], "psf_centre_sigma": "0.7 px",
+           "psf_edge_sigma": "1.1 px", "psf_exponent": 3.0, "glare": True, "glare_pst": 1e-5,
+           "glare_reference_angle": "5 deg", "glare_slope": 3.0, "glare_exclusion_angle": "60 deg",
+           "glare_gradient": 0.2}
+
+
+def test_every_optics_field_enters_the_compose_key_when_on(quick_copy):
+    from pipeline.project.schema import Optics
+
+    assert sorted(CHANGED) == sorted(n for n in Optics.model_fields if n != "enabled")
+    on = load_project(quick_copy).with_changes({"optics.enabled": True})
+    base = keys(on)["compose"]
+    for name, value in CHANGED.items():
+        assert keys(on.with_changes({f"optics.{name}": value}))["compose"] != base, name
