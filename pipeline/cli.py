@@ -10,6 +10,7 @@ import argparse
 import logging
 import signal
 import sys
+import time
 from pathlib import Path
 
 from . import __version__
@@ -67,8 +68,11 @@ def build_parser() -> argparse.ArgumentParser:
                              "(implies --executor dask; default $SISPO_SCHEDULER, else local-cluster:<CPUs>)")
     parser.add_argument("--cache", metavar="DIR", help="cache folder")
     parser.add_argument("--out", metavar="DIR", help="results folder (overrides output.dir)")
-    parser.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
-    parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output (-vv for debug)")
+    parser.add_argument("-q", "--quiet", action="store_true",
+                        help="no progress output, only errors (COLMAP's too) and the final lines")
+    parser.add_argument("-v", "--verbose", action="count", default=0,
+                        help="more log output: COLMAP's warnings and the stages' info (-vv: debug and every "
+                             "COLMAP line)")
     parser.add_argument("--version", action="version", version=f"sispo-studio {__version__}")
     return parser
 
@@ -100,9 +104,13 @@ def _sub_parser(command: str) -> argparse.ArgumentParser:
 SUBCOMMANDS = ("validate", "import-sispo", "cache", "examples")
 
 
-def _setup_logging(verbose: int) -> None:
-    level = logging.WARNING - 10 * min(verbose, 2)
-    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr)
+def _setup_logging(verbose: int, quiet: bool = False) -> None:
+    """Python logging and COLMAP's glog level (before anything imports pycolmap; see :mod:`.colmap_log`)."""
+    from . import colmap_log
+
+    logging.basicConfig(level=colmap_log.python_level(verbose, quiet),
+                        format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr)
+    colmap_log.configure(verbose, quiet)
 
 
 def _install_signal_handlers(token) -> None:
@@ -141,8 +149,14 @@ def cmd_batch(args, argv: list[str]) -> int:
         return EXIT_INVALID
     if not args.quiet:
         attach_bars(progress)
+    if args.verbose == 1 and not args.quiet:
+        from .colmap_log import explain_known_warnings, user_level
+
+        if user_level() is None:
+            print(f"sispo: {explain_known_warnings()}", file=sys.stderr)
     if threading_main():
         _install_signal_handlers(token)
+    started = time.time()
     try:
         with executor:
             outcome = run_batch(args.project, stages=stages, force=args.force, jobs=args.jobs, cache_dir=args.cache,
@@ -167,9 +181,24 @@ def cmd_batch(args, argv: list[str]) -> int:
         if run.error:
             print(f"sispo: {run.error}", file=sys.stderr)
     print(f"results: {outcome.folder}")
+    print(_report_line(outcome, started))
     if outcome.status == "cancelled":
         return EXIT_CANCELLED
     return EXIT_STAGE_FAILED if outcome.status == "failed" else EXIT_OK
+
+
+def _report_line(outcome, started: float) -> str:
+    """The last line of a batch run: the report's full path, or why this run wrote none.
+
+    A ``report.html`` older than ``started`` (a previous run's, in a reused folder) is not this run's.
+    """
+    report = Path(outcome.folder).resolve() / "report.html"
+    try:
+        if report.stat().st_mtime >= started - 1.0:  # 1 s: file systems with coarse time stamps
+            return f"report: {report}"
+    except OSError:
+        pass
+    return f"report: none written to {report} (output.report = false, or the run stopped before it)"
 
 
 def threading_main() -> bool:
@@ -204,7 +233,52 @@ def cmd_validate(args) -> int:
     print(f"  results: {project.output_dir}")
     for note in project.migrations:
         print(f"  migrated {note}")
+    rows = si_values(project)
+    if rows:
+        print("SI values of the fields the file sets (as written -> as used):")
+        for name, written, used in rows:
+            print(f"  {name} = {written}" + (f" -> {used}" if used != written else ""))
     return EXIT_OK
+
+
+def _si_text(written, value) -> str:
+    """``value`` (the validated model's) as text, with its SI unit when ``written`` carried a unit."""
+    from .timescales import Epoch
+    from .units import _UNITS, si_unit
+
+    if isinstance(value, Epoch):  # the instant the stages use: a TDB Julian date
+        return f"JD {value.jd1 + value.jd2:.8f} TDB"
+    if isinstance(value, float) and isinstance(written, str):
+        unit = written.strip().partition(" ")[2].strip()
+        for dimension, units in _UNITS.items():
+            if unit in units:
+                return f"{value:.9g} {si_unit(dimension)}"
+        return f"{value:.9g}"
+    if isinstance(value, bool) or value is None:
+        return str(value).lower() if isinstance(value, bool) else "none"
+    return str(value)
+
+
+def si_values(project) -> list[tuple[str, str, str]]:
+    """``(section.field, value as written, value as used in SI)`` for every scalar field the file sets.
+
+    Quantities (``"20 km"``) show the SI value the stages use (``20000 m``); lists and tables
+    (``rd``, ``[study]``) are shown as written.
+    """
+    rows = []
+    for section, values in project.raw.items():
+        if not isinstance(values, dict) or section == "study":
+            continue
+        model_section = getattr(project.model, section, None)
+        for key, written in values.items():
+            if isinstance(written, (dict, list)):
+                rows.append((f"{section}.{key}", str(written), str(written)))
+                continue
+            value = getattr(model_section, key, written) if model_section is not None else written
+            shown = f'"{written}"' if isinstance(written, str) else _si_text(written, written)
+            same = value is written or (isinstance(written, str) and str(value) == written)
+            rows.append((f"{section}.{key}", shown, shown if same else _si_text(written, value)))
+    return rows
 
 
 def cmd_import(args) -> int:
@@ -306,7 +380,7 @@ def main(argv: list[str] | None = None, batch_only: bool = False) -> int:
         commands = {"validate": cmd_validate, "import-sispo": cmd_import, "cache": cmd_cache, "examples": cmd_examples}
         return commands[argv[0]](args)
     args = build_parser().parse_args(argv)
-    _setup_logging(args.verbose)
+    _setup_logging(args.verbose, args.quiet)
     if args.batch or batch_only:
         return cmd_batch(args, argv)
     print("sispo: the GUI is started by the 'sispo' command of the app; use --batch here", file=sys.stderr)

@@ -1,7 +1,8 @@
 """Progress output fed by a :class:`pipeline.jobs.Progress`: tqdm bars on a terminal, plain lines otherwise.
 
 A batch run whose stderr goes to a file (a cluster job, ``nohup``) gets one line when a task starts,
-one per step message, one at least every ``every_s`` seconds or 10 % of the items, and one at its end,
+one per step message, one at least every ``every_s`` seconds or 10 % of the items (the last item's line is
+the end line), and one at its end,
 with counts and the ETA: a log that can be read with ``tail``.
 """
 
@@ -81,6 +82,8 @@ def attach_lines(progress: Progress, stream, every_s: float = 30.0) -> None:
             _say(f"{task.name}: {task.message}")
         elif event == "advance":
             t, f = last.get(task.name, (0.0, 0.0))
+            if task.done + task.failed >= task.total > 0:
+                return  # the last item: the finish line that follows says the same
             if now - t >= every_s or task.fraction - f >= 0.1:
                 last[task.name] = (now, task.fraction)
                 _say(f"{task.name}: {_format(task)}")
