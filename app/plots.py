@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from PySide6.QtWidgets import QTableWidget, QTableWidgetItem, QVBoxLayout, QWidget
 
+from pipeline import figure_ticks
+
 
 class PlotPane(QWidget):
     """A matplotlib figure; the canvas is made when first drawn."""
@@ -25,8 +27,17 @@ class PlotPane(QWidget):
             self.figure = Figure(figsize=self._size, dpi=90, layout="constrained")
             self.canvas = FigureCanvasQTAgg(self.figure)
             self._layout.addWidget(self.canvas)
+            self.canvas.mpl_connect("draw_event", self._declutter)
+            self.canvas.mpl_connect("resize_event", lambda event: figure_ticks.reset(self.figure))
         self.figure.clear()
+        figure_ticks.reset(self.figure)
         return self.figure
+
+    def _declutter(self, event) -> None:
+        """After each draw: hide tick labels that overlap (the report's rule, at the pane's size); one
+        more draw when any were hidden (the next finds none and stops)."""
+        if figure_ticks.declutter(self.figure, event.renderer):
+            self.canvas.draw_idle()
 
     def draw(self) -> None:
         """Redraw the canvas."""

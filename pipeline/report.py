@@ -44,10 +44,44 @@ class Raw(str):
     """A string already in HTML (not escaped by :func:`table`)."""
 
 
+def chosen_first(items, chosen, key=lambda item: item) -> list:
+    """``items`` with the one whose ``key`` is ``chosen`` first (the scored model leads its table)."""
+    items = list(items)
+    return sorted(items, key=lambda item: key(item) != chosen)  # stable: the others keep their order
+
+
+def candidate_cell(name: str, chosen: bool, ok: bool = True) -> Raw:
+    """A candidate's name: bold with a marker when it is the chosen (scored) model, struck when it failed."""
+    if chosen:
+        return Raw(f"<b>&#9654; {escape(name)}</b>")
+    if not ok:
+        return Raw(f"<s>{escape(name)}</s>")
+    return Raw(escape(name))
+
+
+def state_cell(state: str) -> Raw:
+    """A candidate's state, styled: chosen in green, failed / rejected in red (so their numbers are not read
+    as results)."""
+    low = state.lower()
+    if low.startswith("chosen"):
+        return Raw(f"<span class='hit'><b>{escape(state)}</b></span>")
+    if low.startswith(("failed", "rejected")):
+        return Raw(f"<span class='failed'>{escape(state.upper() if low == 'failed' else state)}</span>")
+    return Raw(escape(state))
+
+
 def figure_png(fig, dpi: int = 110) -> bytes:
-    """PNG bytes of a matplotlib figure (closed afterwards)."""
+    """PNG bytes of a matplotlib figure (closed afterwards), tick labels decluttered at the saved size.
+
+    Every report figure goes through here, so no tick labels on one axis overlap in any of them
+    (:func:`pipeline.figure_ticks.declutter`, drawn at ``dpi`` as saved).
+    """
     import matplotlib.pyplot as plt
 
+    from . import figure_ticks
+
+    fig.set_dpi(dpi)
+    figure_ticks.declutter(fig)
     buffer = io.BytesIO()
     fig.savefig(buffer, format="png", dpi=dpi, bbox_inches="tight")
     plt.close(fig)
@@ -58,6 +92,13 @@ def img_tag(png: bytes, alt: str = "") -> str:
     """An ``<img>`` with the PNG embedded as a data URI."""
     data = base64.b64encode(png).decode("ascii")
     return f'<img alt="{escape(alt)}" src="data:image/png;base64,{data}">'
+
+
+def log_axis(ax, which: str = "x") -> None:
+    """Log scale with readable tick labels: :func:`pipeline.figure_ticks.log_axis` (every figure uses it)."""
+    from .figure_ticks import log_axis as _log_axis
+
+    _log_axis(ax, which)
 
 
 def new_figure(width: float = 7.0, height: float = 3.2):

@@ -29,10 +29,29 @@ def _env(**extra) -> dict:
     return env
 
 
-def _batch_to_log(args, log, env=None) -> int:
-    """``python -m app.cli --batch ARGS > log 2>&1``; returns the exit code."""
+# the real command line, with every report figure's tick labels checked as it is saved (prints nothing)
+FIGURE_CHECK = """
+import json, sys
+from pipeline import figure_ticks as ft
+real, record = ft.declutter, open(sys.argv.pop(1), "w")
+def declutter(fig, renderer=None):
+    hidden = real(fig, renderer)
+    record.write(json.dumps({"axes": len(fig.get_axes()), "hidden": hidden,
+                             "overlaps": ft.overlapping_tick_labels(fig)}) + "\\n")
+    record.flush()
+    return hidden
+ft.declutter = declutter
+from app.cli import main
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+def _batch_to_log(args, log, env=None, figures=None) -> int:
+    """``python -m app.cli --batch ARGS > log 2>&1``; returns the exit code (``figures``: record the tick
+    label check of every saved figure there)."""
+    cmd = [sys.executable, "-m", "app.cli"] if figures is None else [sys.executable, "-c", FIGURE_CHECK, str(figures)]
     with open(log, "w") as handle:
-        return subprocess.run([sys.executable, "-m", "app.cli", "--batch", *map(str, args)], cwd=ROOT,
+        return subprocess.run([*cmd, "--batch", *map(str, args)], cwd=ROOT,
                               stdout=handle, stderr=subprocess.STDOUT, env=env or _env(), timeout=600).returncode
 
 
@@ -53,7 +72,8 @@ def small(tmp_path_factory):
 def default_run(small, tmp_path_factory):
     folder = tmp_path_factory.mktemp("run")
     log = folder / "log"
-    rc = _batch_to_log([small, "--out", folder / "out", "--cache", folder / "cache"], log)
+    rc = _batch_to_log([small, "--out", folder / "out", "--cache", folder / "cache"], log,
+                       figures=folder / "figures.jsonl")
     return rc, log.read_text().splitlines(), folder
 
 
@@ -68,6 +88,48 @@ def test_default_run_log_is_short_has_no_glog_lines_and_ends_with_the_report(def
     assert lines[-1] == f"report: {report}"
     assert lines[-2] == f"results: {(folder / 'out').resolve()}"
     assert any(line.startswith("[") and "reconstruct: started" in line for line in lines)  # pycolmap did run
+
+
+def test_every_report_figure_of_the_run_has_readable_tick_labels(default_run):
+    import json
+
+    _, _, folder = default_run
+    figures = [json.loads(line) for line in (folder / "figures.jsonl").read_text().splitlines()]
+    assert len(figures) >= 8  # scene, render strip and noise, compose, compression x2, timing, evaluation x2
+    assert [f["overlaps"] for f in figures if f["overlaps"]] == []
+
+
+def _report_text(folder) -> tuple[str, str]:
+    import html
+    import re
+
+    page = (folder / "out" / "report.html").read_text()
+    return page, html.unescape(re.sub(r"<[^>]+>", " ", re.sub(r"<img[^>]*>", "", page)))
+
+
+def test_report_warns_on_render_noise_marks_the_chosen_model_and_fills_every_ratio(default_run):
+    import re
+
+    _, _, folder = default_run
+    page, text = _report_text(folder)
+    # quick.sispo renders 4 spp: its render noise is above the target, and the report says so and why
+    assert re.search(r"Warning: Render noise [\d.]+ % at 4 spp is [\d.]+x its target [\d.]+ % "
+                     r"\(render.noise_fraction = 0.33 x the sensor's shot noise", text), text[:3000]
+    # the chosen (scored) model leads each candidate table, marked
+    recon = page[page.index("<th>mapper</th>"):]
+    first = re.search(r"<tbody><tr><td>(.*?)</td>", recon).group(1)
+    assert first.startswith("<b>&#9654; ")
+    evaluation = page[page.index("<th>reconstruction</th><th>state</th>"):]
+    row = re.search(r"<tbody><tr><td>(.*?)</td><td>(.*?)</td>", evaluation)
+    assert row.group(1).startswith("<b>&#9654; ") and "chosen: scored" in row.group(2)
+    # every codec row of the compression table has its ratio
+    comp = page[page.index("<th>setting</th><th>bytes</th><th>ratio</th>"):]
+    comp = comp[:comp.index("</table>")]
+    rows = re.findall(r"<tr><td>([^<]*)</td><td[^>]*>([^<]*)</td><td[^>]*>([^<]*)</td>", comp)
+    assert len(rows) == 11, rows  # the sent png and the ten rate-distortion settings
+    for setting, nbytes, ratio in rows:
+        raw = 20 * 320 * 256
+        assert abs(float(ratio) - raw / int(nbytes.replace(",", ""))) < 0.01, (setting, nbytes, ratio)
 
 
 def test_quiet_prints_only_the_final_lines(default_run, small):

@@ -41,7 +41,7 @@ def difference_figure(reference: np.ndarray, settings: list[tuple[str, float | N
         nonzero = diff[diff != 0]
         if nonzero.size:
             ax.hist(nonzero, bins=min(101, 2 * int(absd.max()) + 1), color="#444")
-            ax.set_yscale("log")
+            rep.log_axis(ax, "y")
         ax.set_title(f"histogram without 0: {altered} altered ({100 * altered / diff.size:.2f} %)", fontsize=7)
         ax.tick_params(labelsize=6)
     fig.tight_layout()
@@ -63,7 +63,7 @@ def rd_figure(r: dict) -> bytes | None:
         mine = r["psnr_db_mean"] if key == "psnr_db" else r["ssim_mean"]
         if mine is not None:
             ax.plot([r["bpp"]], [mine], "k*", ms=10, label=f"sent: {r['codec']}")
-        ax.set_xscale("log")
+        rep.log_axis(ax, "x")
         ax.set_xlabel("bits per pixel")
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)

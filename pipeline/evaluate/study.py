@@ -59,11 +59,11 @@ def accuracy_volume_figure(points) -> bytes | None:
             ax.plot([p[0] for p in other], [p[k] for p in other], "o", ms=5, mfc="none", color=line.get_color(),
                     label="bound (no SfM model)" if other and k == 2 else None)
     for ax, ylabel in ((ax_acc, "accuracy, median [% of R] (mission score)"), (ax_comp, "completeness of the observed surface [%]")):
-        ax.set_xscale("log")
+        rep.log_axis(ax, "x")
         ax.set_xlabel("data volume sent [bytes]")
         ax.set_ylabel(ylabel)
         ax.grid(alpha=0.3)
-    ax_acc.set_yscale("log")
+    rep.log_axis(ax_acc, "y")
     ax_comp.legend(fontsize=6)
     return rep.figure_png(fig)
 

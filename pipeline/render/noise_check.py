@@ -86,6 +86,26 @@ def measure(setup, arrays: dict, instrument, exposure_s: float, noise_fraction: 
             "target_rel": None if shot_rel is None else noise_fraction * shot_rel}
 
 
+def excess_warning(check: dict) -> str | None:
+    """A plain-language warning when the measured render noise exceeds its target, else ``None``.
+
+    The target is ``render.noise_fraction`` x the sensor's shot noise at the same pixels: render noise
+    at a third of the shot noise adds about 5 % to the total (sqrt(1 + 0.33²) = 1.053), so the frames'
+    noise is the camera's. Above it the frames carry Monte-Carlo noise a real camera would not have.
+    """
+    if not check or not check.get("points") or not check.get("target_rel") or not check.get("shot_noise_rel"):
+        return None
+    last = check["points"][-1]
+    noise, target, shot = last["noise_rel"], check["target_rel"], check["shot_noise_rel"]
+    if noise <= target:
+        return None
+    added = 100 * (math.sqrt(1.0 + (noise / shot) ** 2) - 1.0)
+    return (f"Render noise {100 * noise:.2f} % at {last['spp']} spp is {noise / target:.1f}x its target "
+            f"{100 * target:.2f} % (render.noise_fraction = {target / shot:.2g} x the sensor's shot noise "
+            f"{100 * shot:.2f} % at the same pixels): the frames carry Monte-Carlo noise a real camera would "
+            f"not have, {added:.0f} % on top of the shot noise. Raise render.samples, or set samples = \"auto\".")
+
+
 def figure(check: dict) -> bytes:
     """Render noise against render time for the checked sample counts, with the shot-noise target."""
     from .. import report as rep
@@ -93,7 +113,9 @@ def figure(check: dict) -> bytes:
     fig = rep.new_figure(6.0, 3.2)
     ax = fig.add_subplot(111)
     pts = check["points"]
-    ax.loglog([p["seconds"] for p in pts], [100 * p["noise_rel"] for p in pts], "o-")
+    ax.plot([p["seconds"] for p in pts], [100 * p["noise_rel"] for p in pts], "o-")
+    rep.log_axis(ax, "x")
+    rep.log_axis(ax, "y")
     for p in pts:
         ax.annotate(f"{p['spp']} spp", (p["seconds"], 100 * p["noise_rel"]), fontsize=7)
     if check.get("target_rel"):
@@ -103,5 +125,11 @@ def figure(check: dict) -> bytes:
     ax.set_xlabel(f"render time of frame {check['frame']} [s]")
     ax.set_ylabel("render noise, RMS over body [%]")
     ax.grid(alpha=0.3, which="both")
+    warning = excess_warning(check)
+    if warning:
+        last = pts[-1]
+        ax.plot([last["seconds"]], [100 * last["noise_rel"]], "o", ms=12, mfc="none", mec="#b00020", mew=2)
+        ax.set_title(f"ABOVE TARGET: render noise {last['noise_rel'] / check['target_rel']:.1f}x the target "
+                     f"at {last['spp']} spp", color="#b00020", fontsize=9, fontweight="bold")
     fig.tight_layout()
     return rep.figure_png(fig)

@@ -165,10 +165,18 @@ class CompressStage(Stage):
         rows = [[f"{r['codec']} @ {r['level']}", f"{r['bytes']:,}", f"{r['ratio']:.2f}", f"{r['bpp']:.3f}",
                  fmt(r["psnr_db_mean"]), fmt(r["psnr_body_db_mean"]), f"{r['ssim_mean']:.4f}", r["max_abs_error"],
                  f"{r['altered_percent_mean']:.2f}", f"{1e3 * r['encode_s_mean']:.1f} / {1e3 * r['decode_s_mean']:.1f}"]]
-        rows += [[f"{p['codec']} @ {p['level']:g}", f"{p['bytes']:,}", "", f"{p['bpp']:.3f}", fmt(p["psnr_db"]), "",
-                  f"{p['ssim']:.4f}", "", f"{p['altered_percent']:.2f}", ""] for p in r["rd"]]
+        # the rate-distortion settings encode the same (cropped) frames as the sent codec: the same raw size
+        # divided by their bytes is their compression ratio
+        rows += [[f"{p['codec']} @ {p['level']:g}", f"{p['bytes']:,}", _ratio(r["raw_bytes"], p["bytes"]),
+                  f"{p['bpp']:.3f}", fmt(p["psnr_db"]), "–", f"{p['ssim']:.4f}", "–", f"{p['altered_percent']:.2f}",
+                  "–"] for p in r["rd"]]
         html = rep.table(["setting", "bytes", "ratio", "bits/px", "PSNR [dB]", "PSNR body [dB]", "SSIM",
                           "max |err|", "altered [%]", "enc/dec [ms]"], rows, (1, 2, 3, 4, 5, 6, 7, 8))
+        if r["rd"]:
+            html += (f"<p class='muted'>First row: the sent setting. Ratio: raw frames ({r['raw_bytes']:,} bytes, "
+                     f"{r['frames']} x {ctx.model.instrument.width} x {ctx.model.instrument.height} px) / bytes. "
+                     "The other rows are the rate-distortion settings (compression.rd) on the same frames; '–': "
+                     "body PSNR, max error and codec times are measured for the sent setting only.</p>")
         if r.get("link_lost_frames"):
             html += (f"<p class='failed'>Link losses: {len(r['link_lost_frames'])} frames could not be decoded "
                      f"and are reported lost: {', '.join(r['link_lost_frames'])}.</p>")
@@ -224,12 +232,19 @@ class CompressStage(Stage):
         for label, pts in sorted(groups.items()):
             pts.sort()
             ax.plot([q[0] for q in pts], [q[1] for q in pts], "o-", ms=4, label=label)
-        ax.set_xscale("log")
+        rep.log_axis(ax, "x")
         ax.set_xlabel("bits per pixel sent")
         ax.set_ylabel("PSNR of the sent frames [dB] (lossless runs not drawn)")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=6)
         return [("Data volume against quality", rep.img_tag(rep.figure_png(fig), "study rate-distortion"))]
+
+
+def _ratio(raw_bytes: int, sent_bytes: int) -> str:
+    """Compression ratio cell: raw / compressed, or why there is none."""
+    if sent_bytes <= 0:
+        return "– (no bytes: every frame empty or lost)"
+    return f"{raw_bytes / sent_bytes:.2f}"
 
 
 def _level_cost(ctx, items) -> dict | None:

@@ -281,10 +281,12 @@ class EvaluateStage(Stage):
         body += headline_html(r)
         rejected = r.get("choice", {}).get("rejected", {})
         rows = []
-        for name, c in r["candidates"].items():
+        for name in rep.chosen_first(r["candidates"], r["chosen"]):
+            c = r["candidates"][name]
             m, sh, fit = c["metrics"], c.get("shape"), c.get("shape_fit") or {}
-            state = "chosen" if name == r["chosen"] else (f"rejected: {rejected[name]}" if name in rejected else "")
-            rows.append([f"{name} (sparse)", state, _m_pct(m, "accuracy_median"), _m_pct(m, "accuracy_p95"),
+            state = rep.state_cell("chosen: scored" if name == r["chosen"] else
+                                   f"rejected: {rejected[name]}" if name in rejected else "not chosen")
+            rows.append([rep.candidate_cell(f"{name} (sparse)", name == r["chosen"], name not in rejected), state, _m_pct(m, "accuracy_median"), _m_pct(m, "accuracy_p95"),
                          f"{100 * m['completeness_observed']:.1f}", f"{m['fscore']:.3f}", f"{m['fscore_all']:.3f}",
                          _m_pct(sh, "accuracy_median") if sh else "–", f"{sh['fscore']:.3f}" if sh else "–",
                          f"{fit['shift_m']:.2f} / {fit['rotation_deg']:.3f}" if fit else "–",

@@ -248,9 +248,12 @@ class ReconstructStage(Stage):
         if not r.get("enabled", True):
             return [(self.title, "<p>Reconstruction is disabled in this project.</p>")]
         fmt = lambda v, f="{:.3f}": "–" if v is None else f.format(v)  # noqa: E731
-        rows = [[rep.Raw(f"<b>{c['name']}</b>") if c["name"] == r["chosen"] else c["name"], c["status"],
-                 c["registered"], c["points"], fmt(c["reprojection_px"]), fmt(c["track_length"], "{:.2f}"),
-                 f"{c['seconds']:.1f}", c["note"]] for c in r["candidates"]]
+        rows = []
+        for c in rep.chosen_first(r["candidates"], r["chosen"], key=lambda c: c["name"]):
+            ok = c["status"] == "ok"
+            rows.append([rep.candidate_cell(c["name"], c["name"] == r["chosen"], ok), rep.state_cell(c["status"]),
+                         c["registered"] if ok else "–", c["points"] if ok else "–", fmt(c["reprojection_px"]),
+                         fmt(c["track_length"], "{:.2f}"), f"{c['seconds']:.1f}", c["note"]])
         body = rep.table(["mapper", "status", "registered", "points", "reproj. [px]", "track length", "time [s]",
                           "note"], rows, (2, 3, 4, 5, 6))
         body += rep.table(["product", "value"], [

@@ -201,7 +201,10 @@ class RenderStage(Stage):
                           inst.height / inst.width) if names else None
         html = rep.table(["quantity", "value"], rows) + (rep.img_tag(strip, "frames") if strip else "")
         if check:
-            from ..render.noise_check import figure
+            from ..render.noise_check import excess_warning, figure
 
+            warning = excess_warning(check)
+            if warning:
+                html += f"<p class='failed'>Warning: {rep.escape(warning)}</p>"
             html += rep.img_tag(figure(check), "render noise against time")
         return [(self.title, html)]
