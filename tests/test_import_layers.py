@@ -25,7 +25,8 @@ from conftest import ROOT
 FLOORS = [  # (floor, room, module prefixes)
     (0, "base", ("pipeline", "pipeline.units", "pipeline.canonical", "pipeline.fsutil", "pipeline.timescales",
                  "pipeline.jobs", "pipeline.resources", "pipeline.report", "pipeline.manifest",
-                 "pipeline.progress_bars", "pipeline.registry", "pipeline.boxes", "pipeline.cpus")),
+                 "pipeline.progress_bars", "pipeline.registry", "pipeline.boxes", "pipeline.cpus",
+                 "pipeline.colmap_log", "pipeline.figure_ticks")),
     (1, "domain", ("pipeline.scene.", "pipeline.render.", "pipeline.compress.", "pipeline.reconstruct.",
                    "pipeline.evaluate.", "pipeline.scene", "pipeline.render", "pipeline.compress",
                    "pipeline.reconstruct", "pipeline.evaluate")),
