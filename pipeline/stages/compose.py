@@ -13,7 +13,7 @@ from pathlib import Path
 from .. import report as rep
 from ..stage import Stage, StageContext, section_params
 from .render import FRAME_EXR, rendered_frame
-from .scene import frame_arrays, star_table
+from .scene import frame_arrays, star_table, truth_mesh
 
 SCIENCE = "science.png"
 EXPECTED = "expected_e.exr"
@@ -43,6 +43,8 @@ class ComposeStage(Stage):
         return {"sensor": section_params(model.sensor, exclude=("psf_kernel_file",)), "instrument": inst,
                 "exposure": model.sampling.exposure, "previews": model.output.previews,
                 "infobox": model.output.infobox,
+                # only when on: a project without a coma keeps its keys (and byte-identical products)
+                **({"coma": section_params(model.coma)} if model.coma.enabled else {}),
                 # only when on: a project without optics keeps its keys (and its products, byte for byte)
                 **({"optics": section_params(model.optics)} if model.optics.enabled else {})}
 
@@ -63,7 +65,8 @@ class ComposeStage(Stage):
         from ..render.optics import FrameOptics
 
         return {"arrays": frame_arrays(scene), "stars": star_table(scene), "kernel": self._kernel(ctx),
-                "optics": FrameOptics.of(ctx.model)}
+                "optics": FrameOptics.of(ctx.model),
+                "mesh": truth_mesh(scene) if ctx.model.coma.enabled else None}  # the coma's cut at the surface
 
     def run_item(self, ctx: StageContext, item: str, folder: Path) -> dict:
         import cv2
@@ -81,6 +84,11 @@ class ComposeStage(Stage):
         render_entry = ctx.upstream["render"].item(item)
         radiance, alpha = rendered_frame(render_entry, inst)
         optics, result = data["optics"], {}
+        if m.coma.enabled:  # nucleus radiance -> coma (this) -> optics -> sensor; docs/render.md
+            from ..render.coma import apply_coma
+
+            radiance, coma = apply_coma(radiance, alpha, m, a, k, data["mesh"], render_entry.result.get("crop"))
+            result.update(coma)
         if optics is not None:  # [optics]: vignetting, distortion resampling, glare (pipeline/render/optics.py)
             radiance, result["optics"] = optics.radiance(radiance, a["R_cam_from_icrf"][k] @ a["sun_dir"][k])
         sun_distance = float(np.linalg.norm(a["body_r_m"][k]))
@@ -95,7 +103,8 @@ class ComposeStage(Stage):
         # the body is zero outside the render window: convolve that window only (same values, ~7x less work
         # at closest approach, far more for a distant body)
         window = render_entry.result.get("crop") or (None if radiance.any() else (0, 0, 0, 0))
-        window = None if optics is not None else window  # distortion and glare reach past the render window
+        # distortion and glare reach past the render window, and so does the coma
+        window = None if optics is not None or m.coma.enabled else window
         if sensor.psf == "gaussian":
             expected = convolve_window(body_rate * exposure, psf_kernel(sigma), window)
         elif kernel is not None:
@@ -198,7 +207,8 @@ class ComposeStage(Stage):
                 "render_noise_ratio_median": sorted(ratios)[len(ratios) // 2] if ratios else None,
                 "render_noise_ratio_peak_max": max(peaks) if peaks else None,
                 "render_noise_target": m.render.noise_fraction if m.render.samples == "auto" else None,
-                "stars_drawn_mean": sum(r.get("stars_drawn", 0) for r in results) / len(results)}
+                "stars_drawn_mean": sum(r.get("stars_drawn", 0) for r in results) / len(results),
+                **(_coma_summary(results) if m.coma.enabled else {})}
 
     def report(self, ctx: StageContext, entry) -> list[tuple[str, str]]:
         from ..render.compose_report import calibrated_vs_raw
@@ -212,6 +222,10 @@ class ComposeStage(Stage):
                 ["render noise / shot noise", _ratio_text(r, ctx.model.sensor.exposure_mode == "auto")],
                 ["ADC", f"{r['bit_depth']} bit, max {r['max_adu']} ADU, {r['saturated_frames']} frames with saturated pixels"],
                 ["stars drawn", f"{r['stars_drawn_mean']:.1f} per frame on average"]]
+        if ctx.model.coma.enabled:  # what the coma added and its measured cost per frame
+            from ..render.coma import report_text
+
+            rows.append(["dust coma", report_text(ctx.model.coma, r)])
         html = rep.table(["quantity", "value"], rows)
         inst, names = ctx.model.instrument, entry.item_names()
         if names:
@@ -270,6 +284,12 @@ def _optics_report(model, s: dict) -> str:
                  "past the rendered pinhole field while the body reaches the frame edge: they are zero (unknown), "
                  "not sky.</p>")
     return html
+
+
+def _coma_summary(results):
+    from ..render.coma import coma_summary
+
+    return coma_summary(results)
 
 
 def peak_rate_known(body_rate) -> bool:
