@@ -65,6 +65,8 @@ def test_coma_off_keeps_keys_and_products_and_on_adds_the_coma(quick_copy, tmp_p
     mesh = read_ply(on / "stages" / "scene" / "truth.ply")
     summary = json.loads((on / "summary.json").read_text())["stages"]
     assert summary["compose"]["coma_cost_s_per_frame"] > 0
+    report = (on / "report.html").read_text()
+    assert "dust coma" in report and "s per frame" in report  # what was added and its cost per frame
     render = Cache(tmp_path / "c1").get(keys_on["render"])
     for k in range(2):
         item = f"f{k:04d}"
@@ -90,3 +92,34 @@ def test_coma_off_keeps_keys_and_products_and_on_adds_the_coma(quick_copy, tmp_p
         assert t_body.size and (t_body < 1.0).all() and (t_body > 0.9).all()
         assert (out["transmission"][sky & ~np.isfinite(depth)] == 1.0).all()
         assert 0 < coma_facts["coma_tau_max"] < 0.1
+
+
+CHANGED = {"afrho": "2 m", "dust_albedo": 0.08, "phase_function": "henyey_greenstein", "hg_g": 0.3,
+           "jets": [{"latitude": "10 deg", "longitude": "20 deg", "opening_angle": "25 deg", "strength": 0.4}],
+           "jet_samples": 64}
+
+
+def test_every_coma_field_enters_the_compose_key_when_on(quick_copy):
+    from pipeline.project.schema import Coma, Jet
+    from pipeline.stage import compute_key
+    from pipeline.stages import default_graph
+
+    def keys(project):
+        graph, out = default_graph(), {}
+        for name in ("scene", "render", "compose"):
+            stage = graph.stages[name]
+            out[name] = compute_key(stage, project, {d: out[d] for d in stage.depends_on})
+        return out
+
+    assert sorted(CHANGED) == sorted(n for n in Coma.model_fields if n != "enabled")
+    plain = load_project(quick_copy)
+    assert keys(plain.with_changes({"coma.enabled": False, "coma.afrho": "3 m"})) == keys(plain)
+    on = plain.with_changes({"coma.enabled": True, "coma.jets": [{"latitude": "0 deg"}]})
+    base = keys(on)
+    assert base["compose"] != keys(plain)["compose"] and base["render"] == keys(plain)["render"]
+    for name, value in CHANGED.items():
+        assert keys(on.with_changes({f"coma.{name}": value}))["compose"] != base["compose"], name
+    for name, value in {"latitude": "5 deg", "longitude": "5 deg", "opening_angle": "10 deg", "strength": 2.0}.items():
+        assert name in Jet.model_fields
+        jets = [{"latitude": "0 deg", name: value}] if name != "latitude" else [{name: value}]
+        assert keys(on.with_changes({"coma.jets": jets}))["compose"] != base["compose"], name
