@@ -5,7 +5,8 @@ before timing):
 
 * ``depth``: the truth mesh ray-cast at the pixel centres (numba z-buffer) inside the render window;
 * ``analytic coma``: the exact line-of-sight coma with the nucleus cut, shadow and optical depth (no jets);
-* ``jets N``: the same with one jet ray-marched at N samples per pixel (the example uses 96).
+* ``jets exact``: the same with one jet integrated in closed form (``jet_method = "exact"``, the default);
+* ``jets march N``: the same with the jet ray-marched at N samples per pixel (``jet_method = "march"``).
 
 The scene: a 1 km-radius icosphere (level 6, 81 920 faces) 60 km from a camera whose pixel subtends
 8.3 m at the nucleus (the example's 50 mm / 13.8 um), Sun at 60 deg phase.
@@ -65,17 +66,20 @@ def main(argv=None) -> int:
         alpha = np.isfinite(depth).astype(float)
         steps = {"depth": lambda: nucleus_depth(V, F, cam, np.eye(3), f_px, w, h, window),
                  "analytic coma": lambda: coma_frame(plain, cam, np.eye(3), sun, 1000.0, f_px, w, h, depth, alpha)}
+        one = [{"latitude": "30 deg", "longitude": "0 deg", "opening_angle": "30 deg", "strength": 0.3}]
+        exact = Coma(enabled=True, afrho="10 m", jets=one)
+        steps["jets exact"] = lambda: coma_frame(exact, cam, np.eye(3), sun, 1000.0, f_px, w, h, depth, alpha)
         for n in (32, 96, 256):
-            jet = Coma(enabled=True, afrho="10 m", jet_samples=n,
+            jet = Coma(enabled=True, afrho="10 m", jet_samples=n, jet_method="march",
                        jets=[{"latitude": "30 deg", "longitude": "0 deg", "opening_angle": "30 deg", "strength": 0.3}])
             coma_frame(jet, cam, np.eye(3), sun, 1000.0, f_px, 16, 16)  # compiles the march
-            steps[f"jets {n}"] = (lambda j=jet: coma_frame(j, cam, np.eye(3), sun, 1000.0, f_px, w, h, depth, alpha))
+            steps[f"jets march {n}"] = (lambda j=jet: coma_frame(j, cam, np.eye(3), sun, 1000.0, f_px, w, h, depth, alpha))
         for name, fn in steps.items():
             wall, cpu = best(fn, args.repeat)
             rows.append({"size": size, "step": name, "wall_s": wall, "cpu_s": cpu})
-    print(f"{'size':>10} {'step':>14} {'wall s':>8} {'CPU s':>8}")
+    print(f"{'size':>10} {'step':>16} {'wall s':>8} {'CPU s':>8}")
     for r in rows:
-        print(f"{r['size']:>10} {r['step']:>14} {r['wall_s']:8.3f} {r['cpu_s']:8.3f}")
+        print(f"{r['size']:>10} {r['step']:>16} {r['wall_s']:8.3f} {r['cpu_s']:8.3f}")
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps({"rows": rows, "repeat": args.repeat}, indent=1))

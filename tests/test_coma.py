@@ -162,11 +162,35 @@ def _pole_on_states(period_h: float, times_s):
     return project_from_raw(raw, "p.sispo").model
 
 
-def test_a_jet_turns_with_the_nucleus():
+def test_exact_jets_are_the_limit_of_the_ray_march():
+    from pipeline.render.coma import jet_columns, jet_columns_exact, pixel_rays
+
+    jets = Coma(enabled=True, jets=[
+        {"latitude": "30 deg", "longitude": "20 deg", "opening_angle": "30 deg", "strength": 0.3},
+        {"latitude": "-60 deg", "longitude": "200 deg", "opening_angle": "70 deg", "strength": 1.0}]).jets
+    cam = np.array([3000.0, -8000.0, 2000.0])  # looking at the body, Sun at 37 deg from +z: shadow in view
+    z = -cam / np.linalg.norm(cam)
+    x = np.cross([0.0, 0.0, 1.0], z)
+    x /= np.linalg.norm(x)
+    d = pixel_rays(np.array([x, np.cross(z, x), z]), 48, 36, 30.0).reshape(-1, 3)
+    sun, cut = np.array([0.6, 0.0, 0.8]), np.full(len(d), np.inf)
+    lit_e, all_e = jet_columns_exact(cam, d, 0.0, cut, sun, 1000.0, jets)
+    lit_m, all_m = jet_columns(cam, d, 0.0, cut, sun, 1000.0, jets, 4096)
+    seen = all_e > 0.05 * all_e.max()
+    assert seen.sum() > 100 and (lit_e < all_e - 1e-12).any()  # the shadow darkens part of the jets
+    # the march converges to the exact columns (its error: one sample's weight where a ray grazes a cone)
+    assert np.median(np.abs(all_m[seen] / all_e[seen] - 1)) < 1e-3
+    assert np.max(np.abs(all_m[seen] / all_e[seen] - 1)) < 0.02
+    np.testing.assert_allclose(lit_m.sum(), lit_e.sum(), rtol=1e-4)
+    np.testing.assert_allclose(all_m.sum(), all_e.sum(), rtol=1e-4)
+
+
+@pytest.mark.parametrize("method", ["exact", "march"])
+def test_a_jet_turns_with_the_nucleus(method):
     period_h = 4.0
     model = _pole_on_states(period_h, [0.0, 3600.0])  # a quarter of the period apart
     a = build_scene(model).arrays
-    jet = Coma(enabled=True, jet_samples=64,
+    jet = Coma(enabled=True, jet_samples=64, jet_method=method,
                jets=[{"latitude": "0 deg", "longitude": "0 deg", "opening_angle": "20 deg", "strength": 2.0}])
     plain = Coma(enabled=True)
     f_px = model.instrument.focal_length / model.instrument.pixel_pitch

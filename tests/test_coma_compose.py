@@ -16,7 +16,7 @@ from pipeline.render.images import read_exr_layer
 SMALL = {"sampling.frames": 2, "sampling.duration": "4 s", "stars.enabled": False, "sensor.psf": "none",
          "sensor.read_noise": "0 e-", "render.samples": 4, "instrument.width": 160, "instrument.height": 128,
          "body.max_faces": 20000, "reconstruction.enabled": False, "evaluation.enabled": False}
-COMA = {"coma.enabled": True, "coma.afrho": "5 m", "coma.jet_samples": 32,
+COMA = {"coma.enabled": True, "coma.afrho": "5 m",
         "coma.jets": [{"latitude": "20 deg", "longitude": "40 deg", "opening_angle": "40 deg", "strength": 0.5}]}
 
 
@@ -96,7 +96,7 @@ def test_coma_off_keeps_keys_and_products_and_on_adds_the_coma(quick_copy, tmp_p
 
 CHANGED = {"afrho": "2 m", "dust_albedo": 0.08, "phase_function": "henyey_greenstein", "hg_g": 0.3,
            "jets": [{"latitude": "10 deg", "longitude": "20 deg", "opening_angle": "25 deg", "strength": 0.4}],
-           "jet_samples": 64}
+           "jet_method": "march", "jet_samples": 64}
 
 
 def test_every_coma_field_enters_the_compose_key_when_on(quick_copy):

@@ -498,8 +498,11 @@ class Coma(Section):
     hg_g: number(ge=-0.99, le=0.99) = Field(
         0.5, title="HG asymmetry g", description="Henyey-Greenstein asymmetry (> 0: forward scattering).")
     jets: list[Jet] = Field(default_factory=list, title="Jets", description="Jets rotating with the nucleus.")
+    jet_method: Literal["exact", "march"] = Field(
+        "exact", title="Jet integral", description="'exact': closed-form line integral through the cones; "
+                                                   "'march': numba ray-march with jet_samples points per pixel.")
     jet_samples: integer(ge=8, le=4096) = Field(
-        128, title="Jet samples", description="Ray-march samples per pixel through the jets.")
+        128, title="Jet samples", description="Ray-march samples per pixel through the jets (jet_method = 'march').")
 
 
 class RateDistortion(Section):

@@ -26,14 +26,17 @@ Model
   along any segment with ``fρ = Afρ / (4 p)``. The nucleus is dimmed by ``exp(-(τ_in + τ_out))``: τ_out from
   the surface to the camera, τ_in from the surface towards the Sun (jets included in both). The coma's own
   brightness is optically thin (no self-extinction); that holds while τ ≪ 1, which :func:`apply_coma` reports.
-* **Jets** (ray-marched): cones of extra density from surface sources fixed in the body frame, so they turn
+* **Jets**: cones of extra density from surface sources fixed in the body frame, so they turn
   with the nucleus through the scene's body-fixed geometry (camera and Sun in the body frame per frame,
   :mod:`pipeline.scene.compute` with the rotation of :mod:`pipeline.scene.attitude`). A jet of strength s puts
   s times the isotropic coma's production into its cone (apex at the source on the volume-equivalent sphere,
   axis radial, half-angle = opening angle / 2, solid angle Ω): ``n_jet = s · (4π/Ω) · n_coma`` inside.
-  Straight cones: the winding by rotation during the dust's flight time is not modelled. The march
-  samples the ray uniformly in ``φ = atan((s - s₀)/b)``, which makes ``ds/r² = dφ/b`` exact and the
-  integrand bounded (the cone's indicator).
+  Straight cones: the winding by rotation during the dust's flight time is not modelled. Since the density
+  in a cone is the coma's 1/r² times a constant, ``jet_method = "exact"`` integrates it in closed form over the
+  ray's interval inside the cone (a quadratic), outside the sources' sphere and the shadow
+  (:func:`jet_columns_exact`); ``"march"`` ray-marches it (numba), sampling the ray uniformly in
+  ``φ = atan((s - s₀)/b)``, which makes ``ds/r² = dφ/b`` exact and the integrand bounded (the cone's
+  indicator) but leaves steps of one sample's weight where a ray grazes a cone.
 """
 
 from __future__ import annotations
@@ -202,6 +205,100 @@ def jet_columns(origins, directions, s_start, s_end, sun, radius: float, jets, s
                   int(samples))
 
 
+def _interval_column(b, s0, lo, hi):
+    """``∫_lo^hi ds / (b² + (s - s0)²)`` of possibly empty intervals (0 where hi <= lo)."""
+    return segment_column(b, s0, lo, np.maximum(hi, lo))
+
+
+def cone_interval(origins, directions, apex, axis, cos_half):
+    """The ray parameters [t1, t2] inside a cone (one nappe, half-angle < 90 deg), per ray; empty: t2 <= t1.
+
+    ``(x - apex)·axis >= cos_half |x - apex|`` along ``x = o + s d`` is a quadratic inequality intersected
+    with the nappe's half-space; the cone is convex, so the result is one interval.
+    """
+    w = origins - apex
+    du, wu = directions @ axis, w @ axis
+    c2 = cos_half * cos_half
+    a2 = du * du - c2
+    a1 = 2.0 * (du * wu - c2 * np.einsum("...i,...i->...", directions, w))
+    a0 = wu * wu - c2 * np.einsum("...i,...i->...", w, w)
+    disc = a1 * a1 - 4.0 * a2 * a0
+    with np.errstate(invalid="ignore", divide="ignore"):
+        root = np.sqrt(np.maximum(disc, 0.0))
+        q = -0.5 * (a1 + np.copysign(root, a1))  # stable roots q/a2 and a0/q
+        r1, r2 = q / a2, a0 / q
+        lo_r, hi_r = np.minimum(r1, r2), np.maximum(r1, r2)
+        # the nappe: wu + s du >= 0
+        h = -wu / du
+    nappe_lo = np.where(du > 0, h, np.where(du < 0, -np.inf, np.where(wu >= 0, -np.inf, np.inf)))
+    nappe_hi = np.where(du < 0, h, np.where(du > 0, np.inf, np.where(wu >= 0, np.inf, -np.inf)))
+    inf = np.full(np.shape(a2), np.inf)
+    between = a2 < 0  # the quadratic is >= 0 between its roots
+    # a2 > 0: >= 0 outside the roots; the nappe half-line keeps one side (the other is the opposite nappe)
+    t1 = np.where(between, lo_r, np.where(nappe_lo > -np.inf, np.maximum(hi_r, nappe_lo), -inf))
+    t2 = np.where(between, hi_r, np.where(nappe_lo > -np.inf, inf, np.minimum(lo_r, nappe_hi)))
+    no_root = ~(disc >= 0) | ~np.isfinite(lo_r) | ~np.isfinite(hi_r)
+    # no real root: a2 < 0 never inside; a2 > 0 always inside the double cone (the nappe selects half)
+    t1 = np.where(no_root, np.where(between, inf, nappe_lo), t1)
+    t2 = np.where(no_root, np.where(between, -inf, nappe_hi), t2)
+    t1, t2 = np.maximum(t1, nappe_lo), np.minimum(t2, nappe_hi)
+    return t1, t2
+
+
+def jet_columns_exact(origins, directions, s_start, s_end, sun, radius: float, jets):
+    """Exact ``∫ g(x) ds / r²`` of the jets over [s_start, s_end] per ray [1/m]: (lit part, all).
+
+    The density inside a cone is the coma's 1/r² times a constant (:func:`jet_weights`), so each jet's column is
+    the arctangent integral over the ray's interval inside the cone, outside the sphere of the sources and (for
+    the lit part) outside the shadow cylinder, by inclusion–exclusion of intervals.
+    """
+    d = np.asarray(directions, np.float64).reshape(-1, 3)
+    o = np.broadcast_to(np.asarray(origins, np.float64).reshape(-1, 3), d.shape)
+    n = len(d)
+    lo = np.broadcast_to(np.asarray(s_start, np.float64).ravel(), (n,))
+    hi = np.broadcast_to(np.asarray(s_end, np.float64).ravel(), (n,))
+    sun = np.asarray(sun, np.float64)
+    s0 = -np.einsum("ij,ij->i", o, d)
+    b = np.sqrt(np.maximum(np.einsum("ij,ij->i", o, o) - s0 * s0, 0.0))
+    half = np.sqrt(np.maximum(radius * radius - b * b, 0.0))
+    inside = b < radius
+    e1, e2 = np.where(inside, s0 - half, np.inf), np.where(inside, s0 + half, -np.inf)  # within the sphere
+    if radius > 0:
+        q1, q2 = _shadow_interval_rays(o, d, sun, radius)
+    else:
+        q1, q2 = np.full(n, np.inf), np.full(n, -np.inf)
+    lit, total = np.zeros(n), np.zeros(n)
+    for axis, weight, jet in zip(jet_axes(jets), jet_weights(jets), jets):
+        t1, t2 = cone_interval(o, d, radius * axis, axis, math.cos(0.5 * jet.opening_angle))
+        a, z = np.maximum(t1, lo), np.minimum(t2, hi)  # the cone within the segment
+        full = _interval_column(b, s0, a, z)
+        in_sphere = _interval_column(b, s0, np.maximum(a, e1), np.minimum(z, e2))
+        dark = _interval_column(b, s0, np.maximum(a, q1), np.minimum(z, q2))
+        both = _interval_column(b, s0, np.maximum.reduce([a, e1, q1]), np.minimum.reduce([z, e2, q2]))
+        total += weight * (full - in_sphere)
+        lit += weight * (full - in_sphere - dark + both)
+    return np.maximum(lit, 0.0), np.maximum(total, 0.0)
+
+
+def _shadow_interval_rays(o, d, sun, radius):
+    """:func:`shadow_interval` for one origin per ray (N, 3)."""
+    cs, ds = o @ sun, d @ sun
+    cp, dp = o - cs[:, None] * sun, d - ds[:, None] * sun
+    a = np.einsum("ij,ij->i", dp, dp)
+    bh = np.einsum("ij,ij->i", dp, cp)
+    cc = np.einsum("ij,ij->i", cp, cp) - radius * radius
+    disc = bh * bh - a * cc
+    with np.errstate(invalid="ignore", divide="ignore"):
+        root = np.sqrt(np.maximum(disc, 0.0))
+        q1 = np.where(a > 0, (-bh - root) / a, np.where(cc < 0, -np.inf, np.inf))
+        q2 = np.where(a > 0, (-bh + root) / a, np.where(cc < 0, np.inf, -np.inf))
+        q1, q2 = np.where(disc >= 0, q1, np.inf), np.where(disc >= 0, q2, -np.inf)
+        limit = -cs / ds
+    behind_from = np.where(ds < 0, limit, np.where((ds == 0) & (cs >= 0), np.inf, -np.inf))
+    behind_to = np.where(ds > 0, limit, np.where((ds == 0) & (cs >= 0), -np.inf, np.inf))
+    return np.maximum(q1, behind_from), np.minimum(q2, behind_to)
+
+
 def _raster_kernel():
     from numba import njit
 
@@ -266,6 +363,13 @@ def nucleus_depth(vertices, faces, cam_pos, R_cam_from_body, focal_px: float, wi
     return depth * stretch
 
 
+def _jets(coma, origins, directions, s_start, s_end, sun, radius):
+    """The jets' columns (lit, all) by ``coma.jet_method``: exact intervals, or the numba ray-march."""
+    if coma.jet_method == "march":
+        return jet_columns(origins, directions, s_start, s_end, sun, radius, list(coma.jets), coma.jet_samples)
+    return jet_columns_exact(origins, directions, s_start, s_end, sun, radius, list(coma.jets))
+
+
 def coma_frame(coma, cam_pos, R_cam_from_body, sun_dir, radius: float, focal_px: float, width: int, height: int,
                depth=None, alpha=None) -> dict:
     """The coma of one frame: radiance per unit solar irradiance [sr⁻¹] and the nucleus' transmission.
@@ -320,12 +424,11 @@ def coma_frame(coma, cam_pos, R_cam_from_body, sun_dir, radius: float, focal_px:
     jet_front = np.zeros(shape)
     if jets:  # ray-marched, split at the cut like the analytic part
         flat = d.reshape(-1, 3)
-        lit_front, jet_front = (x.reshape(shape) for x in jet_columns(c, flat, 0.0, cut, sun, radius, jets,
-                                                                         coma.jet_samples))
+        lit_front, jet_front = (x.reshape(shape) for x in _jets(coma, c, flat, 0.0, cut, sun, radius))
         lit = lit + lit_front
         behind = np.isfinite(cut) & (cover < 1.0)
         if behind.any():
-            lit_back, _ = jet_columns(c, d[behind], cut[behind], np.inf, sun, radius, jets, coma.jet_samples)
+            lit_back, _ = _jets(coma, c, d[behind], cut[behind], np.inf, sun, radius)
             lit[behind] += (1.0 - cover[behind]) * lit_back
     phase = np.arccos(np.clip(-(d @ sun), -1.0, 1.0))  # angle Sun - dust - camera, the same along a ray
     ratio = phase_ratio(phase, coma.phase_function, coma.hg_g)
@@ -340,8 +443,7 @@ def coma_frame(coma, cam_pos, R_cam_from_body, sun_dir, radius: float, focal_px:
         b_in = np.sqrt(np.maximum(np.einsum("ij,ij->i", hit, hit) - hs * hs, 0.0))
         tau_in = segment_column(b_in, -hs, 0.0, np.inf)
         if jets:
-            tau_in = tau_in + jet_columns(hit, np.broadcast_to(sun, hit.shape), 0.0, np.inf, sun, radius, jets,
-                                          coma.jet_samples)[1]
+            tau_in = tau_in + _jets(coma, hit, np.broadcast_to(sun, hit.shape), 0.0, np.inf, sun, radius)[1]
         tau = k_tau * (front[on] + jet_front[on] + tau_in)
         transmission[on] = np.exp(-tau)
         tau_max = float(tau.max())
