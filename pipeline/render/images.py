@@ -26,6 +26,39 @@ def write_exr(path, channels: dict[str, np.ndarray]) -> None:
     OpenEXR.File({"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}, data).write(str(path))
 
 
+INDEX_CHANNEL = "ViewLayer.Object Index.X"  # a multiple system: body number per pixel (Cycles' object index pass)
+
+
+def body_number(mean_index: np.ndarray, alpha: np.ndarray) -> np.ndarray:
+    """The body number of each pixel (0: sky, 1: primary, k + 1: secondary k) from the coverage-weighted
+    mean number of its sub-pixels: the body covering most of the pixel's covered part."""
+    covered = np.where(alpha > 0, mean_index / np.maximum(alpha, 1e-12), 0.0)
+    return np.where(alpha > 0.5, np.rint(covered), 0.0).astype(np.float32)
+
+
+def body_index_frame(path, facts: dict, width: int, height: int) -> np.ndarray:
+    """The body number of every pixel of a multiple system's frame, placed in the full frame (int16;
+    0 sky, 1 primary, k + 1 secondary k); zeros for an empty frame."""
+    out = np.zeros((height, width), dtype=np.int16)
+    if facts.get("empty") or facts.get("zoom"):
+        return out
+    import OpenEXR
+
+    # Blender writes each pass as its own part of a multi-part file; the quick-look one single-part file
+    px = None
+    for part in OpenEXR.File(str(path)).parts:
+        for name, channel in part.channels.items():
+            if "Object Index" in name or "IndexOB" in name:
+                px = np.asarray(channel.pixels, dtype=np.float32)
+    if px is None:
+        raise KeyError(f"{path}: no object index channel (a multiple system's frame has one)")
+    px = px[..., 0] if px.ndim == 3 else px
+    x0, y0 = (facts["crop"][0], facts["crop"][1]) if facts.get("crop") else (0, 0)
+    h, w = px.shape[:2]
+    out[y0:y0 + h, x0:x0 + w] = np.rint(px).astype(np.int16)
+    return out
+
+
 def full_frame(path, facts: dict, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
     """Radiance per unit irradiance and alpha of a rendered frame, placed in the full frame.
 

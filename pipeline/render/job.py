@@ -27,7 +27,7 @@ import json
 import math
 import os
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -195,11 +195,24 @@ def projected_box(points_body: np.ndarray, cam_pos: np.ndarray, R_cam_from_body:
     return float(u.min()), float(v.min()), float(u.max()), float(v.max())
 
 
-def frame_specs(model, arrays: dict, hull_body_m: np.ndarray, samples: int) -> list[dict]:
+def system_box(extent, others):
+    """The union of projected boxes; None (the whole frame) when any is None (a point behind the camera)."""
+    boxes = [extent, *others]
+    if any(b is None for b in boxes):
+        return None
+    return (min(b[0] for b in boxes), min(b[1] for b in boxes), max(b[2] for b in boxes), max(b[3] for b in boxes))
+
+
+def frame_specs(model, arrays: dict, hull_body_m: np.ndarray, samples: int,
+                secondary_hulls: list[np.ndarray] = ()) -> list[dict]:
     """Per-frame worker specs (pose, Sun, crop or zoom, seed) from the scene arrays.
 
     ``crop`` is the render window (:func:`pipeline.boxes.projection_window`): a box, None for the whole
     frame, or :data:`pipeline.boxes.EMPTY` when the body is out of view (such a frame is not rendered).
+    A multiple system (``secondary_hulls``, one per secondary, in its own body frame): each frame's spec
+    also has ``secondaries`` (each one's centre ``pos_m`` and rotation ``R_primary_from_sec`` in the
+    primary's body frame), the window covers every body, and no frame is zoomed (a sub-pixel system is
+    rendered at the frame's own pixels, the flux sampled by Cycles' box filter there).
     """
     inst, r = model.instrument, model.render
     focal_px = inst.focal_length / inst.pixel_pitch
@@ -212,7 +225,17 @@ def frame_specs(model, arrays: dict, hull_body_m: np.ndarray, samples: int) -> l
         spec = {"id": f"f{k:04d}", "index": k, "cam_pos_m": pos.tolist(), "R_body_from_cam": R_cb.T.tolist(),
                 "sun_dir": arrays["sun_dir_body"][k].tolist(), "sun_angle_rad": 2.0 * math.asin(SUN_RADIUS_M / d_sun),
                 "seed": frame_seed(r.seed, k), "samples": samples}
-        if arrays["apparent_diameter_px"][k] < SUBPIXEL_PX:
+        others = []
+        if len(secondary_hulls):
+            spec["secondaries"] = []
+            for j, hull in enumerate(secondary_hulls):
+                p_j, R_j = arrays["sec_pos_body_m"][k, j], arrays["R_body_from_sec"][k, j]
+                spec["secondaries"].append({"pos_m": p_j.tolist(), "R_primary_from_sec": R_j.tolist()})
+                others.append(projected_box(hull @ R_j.T + p_j, pos, R_cb, focal_px, cx, cy))
+        if others:
+            spec["crop"] = projection_window(system_box(projected_box(hull_body_m, pos, R_cb, focal_px, cx, cy),
+                                                        others), r.crop_margin, inst.width, inst.height)
+        elif arrays["apparent_diameter_px"][k] < SUBPIXEL_PX:
             # zoomed render on the nominal boresight; the compose stage places the flux
             R_nom = arrays["R_cam_from_icrf_nominal"][k] @ arrays["R_body_from_icrf"][k].T
             zoom = ZOOM_TARGET_PX / max(arrays["apparent_diameter_px"][k], 1e-6)
@@ -276,13 +299,34 @@ class RenderSetup:
     device_used: str | None = None
     measured_rate_s: float | None = None
     engine_state: object = None
+    secondaries: list = field(default_factory=list)  # multiple system: SecondarySetup per secondary
+
+
+@dataclass
+class SecondarySetup:
+    """A secondary's mesh [m] (its own body frame) and surface, as the engines need them."""
+
+    name: str
+    vertices: np.ndarray
+    faces: np.ndarray
+    reflectance: str
+    albedo: float
+    roughness: float
+
+
+def material_spec(body) -> dict:
+    """The worker's material of a body (reflectance law, its parameter, texture)."""
+    return {"model": body.reflectance, "albedo": model_albedo(body), "roughness": body.roughness,
+            "variation": body.albedo_variation, "seed": body.seed}
 
 
 def render_setup(model, arrays: dict, vertices: np.ndarray, faces: np.ndarray, folder: Path,
-                 threads: int) -> RenderSetup:
+                 threads: int, secondaries: list = ()) -> RenderSetup:
     """The run's :class:`RenderSetup` from the project model, the scene arrays and the truth mesh.
 
     The mesh is saved into ``folder`` for the worker processes; ``threads`` is each worker's CPU share.
+    ``secondaries``: the truth meshes ``(vertices, faces)`` of a multiple system's secondaries (in the
+    order of ``model.secondaries``), each in its own body frame.
     """
     from scipy.spatial import ConvexHull
 
@@ -298,8 +342,7 @@ def render_setup(model, arrays: dict, vertices: np.ndarray, faces: np.ndarray, f
     job = {
         "scene_unit_m": 0.5 * body.diameter, "max_radius_m": float(np.linalg.norm(vertices, axis=1).max()),
         "mesh": {"vertices": str(folder / "vertices.npy"), "faces": str(folder / "faces.npy")},
-        "material": {"model": body.reflectance, "albedo": model_albedo(body), "roughness": body.roughness,
-                     "variation": body.albedo_variation, "seed": body.seed},
+        "material": material_spec(body),
         # the worker resolves 'AUTO' and 'GPU' to an available GPU backend, else the CPU (it reports which)
         "render": {"samples": samples, "max_bounces": model.render.max_bounces, "denoise": model.render.denoise,
                    "device": model.render.device, "adaptive_threshold": model.render.adaptive_threshold,
@@ -308,11 +351,21 @@ def render_setup(model, arrays: dict, vertices: np.ndarray, faces: np.ndarray, f
                    "pitch_mm": inst.pixel_pitch * 1e3},
         "zoom_size_px": ZOOM_SIZE_PX,
     }
+    extra, hulls = [], []
+    for k, ((v_k, f_k), sec) in enumerate(zip(secondaries, model.secondaries)):
+        np.save(folder / f"vertices_{k + 1}.npy", v_k)
+        np.save(folder / f"faces_{k + 1}.npy", f_k)
+        hulls.append(v_k[ConvexHull(v_k).vertices])
+        extra.append(SecondarySetup(sec.name, v_k, f_k, sec.reflectance, model_albedo(sec), sec.roughness))
+        job.setdefault("secondaries", []).append({
+            "name": sec.name, "max_radius_m": float(np.linalg.norm(v_k, axis=1).max()), "material": material_spec(sec),
+            "mesh": {"vertices": str(folder / f"vertices_{k + 1}.npy"), "faces": str(folder / f"faces_{k + 1}.npy")}})
     return RenderSetup(folder, vertices, faces, samples, why,
-                       {s["id"]: s for s in frame_specs(model, arrays, hull, samples)}, job,
+                       {s["id"]: s for s in frame_specs(model, arrays, hull, samples, hulls)}, job,
                        inst.width, inst.height, inst.focal_length / inst.pixel_pitch, body.reflectance,
                        model_albedo(body), body.roughness,
-                       None if model.render.frame_timeout == "auto" else float(model.render.frame_timeout))
+                       None if model.render.frame_timeout == "auto" else float(model.render.frame_timeout),
+                       secondaries=extra)
 
 
 def launch_worker(job: dict, frames: list[dict], folder: Path, token, timeout_s: float | None, on_line,

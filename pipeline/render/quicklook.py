@@ -39,12 +39,23 @@ out vec3 v_pos;
 in vec3 in_normal;
 out vec3 v_normal;
 #endif
+#ifdef MODEL
+uniform mat4 model_m;  // a multiple system: this body's frame -> the primary's (scene units)
+#endif
 void main() {
+#ifdef MODEL
+    v_pos = (model_m * vec4(in_pos, 1.0)).xyz;
+#else
     v_pos = in_pos;
+#endif
 #ifdef SMOOTH
+#ifdef MODEL
+    v_normal = mat3(model_m) * in_normal;
+#else
     v_normal = in_normal;
 #endif
-    gl_Position = mvp * vec4(in_pos, 1.0);
+#endif
+    gl_Position = mvp * vec4(v_pos, 1.0);
 }
 """
 
@@ -59,6 +70,9 @@ uniform sampler2DShadow shadow_map;  // depth comparison with bilinear weights: 
 uniform float shadow_bias;    // depth bias [depth units]
 uniform float shadow_offset;  // normal offset [scene units] at grazing Sun
 uniform mat4 light_mvp;
+#ifdef MODEL
+uniform float body_id;  // 1: the primary, k + 1: secondary k
+#endif
 in vec3 v_pos;
 #ifdef SMOOTH
 in vec3 v_normal;
@@ -105,7 +119,11 @@ void main() {
         }
         radiance *= lit;
     }
+#ifdef MODEL
+    f_colour = vec4(radiance, 1.0, body_id, 0.0);  // (radiance, alpha, body number) into a three-channel target
+#else
     f_colour = vec4(radiance, 1.0, 0.0, 0.0);  // (radiance, alpha) into a two-channel target
+#endif
 }
 """
 
@@ -113,7 +131,12 @@ _DEPTH_VERTEX = """
 #version 330
 uniform mat4 light_mvp;
 in vec3 in_pos;
+#ifdef MODEL
+uniform mat4 model_m;
+void main() { gl_Position = light_mvp * model_m * vec4(in_pos, 1.0); }
+#else
 void main() { gl_Position = light_mvp * vec4(in_pos, 1.0); }
+#endif
 """
 
 _DEPTH_FRAGMENT = """
@@ -129,6 +152,8 @@ class QuickLookFrame:
     cam_pos_m: np.ndarray
     R_body_from_cam: np.ndarray  # columns: camera +x right, +y down, +z forward
     sun_dir: np.ndarray
+    # a multiple system: (centre [m], R_primary_from_sec) of each secondary in the primary's body frame
+    secondaries: tuple = ()
 
 
 def _look(R_body_from_cam: np.ndarray, pos: np.ndarray) -> np.ndarray:
@@ -152,6 +177,17 @@ def _projection(width: int, height: int, focal_px: float, cx: float, cy: float, 
     P[2, 3] = -2.0 * far * near / (far - near)
     P[3, 2] = -1.0
     return P
+
+
+@dataclass
+class QuickLookBody:
+    """A secondary of a multiple system for the quick-look: its mesh [m] (own body frame) and surface."""
+
+    vertices_m: np.ndarray
+    faces: np.ndarray
+    model: str = "lambert"
+    albedo: float = 1.0
+    roughness: float = 0.5
 
 
 def _ortho_light(sun_dir: np.ndarray, radius: float) -> np.ndarray:
@@ -205,7 +241,7 @@ class QuickLookRenderer:
     def __init__(self, vertices_m: np.ndarray, faces: np.ndarray, shadow_size: int = 2048,
                  max_triangles: int | None = None, lod: bool = False, facet_px: float | None = None,
                  shadow_coarsen: int = 2, cull: bool = True, shadow_texels: float = 1.5, shadow_mesh_gap: float = 0.5,
-                 smooth: bool = True, cache_shadow: bool = True):
+                 smooth: bool = True, cache_shadow: bool = True, secondaries: list | tuple = ()):
         import moderngl
 
         from .lod import FACET_PX, lod_chain
@@ -244,6 +280,29 @@ class QuickLookRenderer:
         self.triangles = len(faces)  # triangles of the last frame's main pass
         self.shadow_triangles = len(faces)  # ... and of its shadow pass
         self._fbo = None
+        self.body_index = None  # a multiple system: mean body number (1 primary, k + 1 secondary k) per pixel
+        self.secondaries = [self._secondary(b) for b in secondaries]
+        if self.secondaries:
+            multi = "#version 330\n#define MODEL"
+            self.multi_progs = {flag: self.ctx.program(
+                vertex_shader=_VERTEX.replace("#version 330", multi + ("\n#define SMOOTH" if flag else "")),
+                fragment_shader=_FRAGMENT.replace("#version 330", multi + ("\n#define SMOOTH" if flag else "")))
+                for flag in (False, True)}
+            self.multi_depth = self.ctx.program(vertex_shader=_DEPTH_VERTEX.replace("#version 330", multi),
+                                                fragment_shader=_DEPTH_FRAGMENT)
+
+    def _secondary(self, body: "QuickLookBody") -> dict:
+        """Buffers of a secondary (full mesh; vertex normals when closed and consistently wound)."""
+        from .lod import lod_chain
+
+        chain = lod_chain(body.vertices_m, body.faces)
+        winding = chain.orientation()
+        v, f = chain.level(0)
+        return {"body": body, "winding": winding, "smooth": winding != 0, "count": len(f),
+                "radius": float(np.linalg.norm(np.asarray(body.vertices_m, dtype=np.float64), axis=1).max()),
+                "vbo": self.ctx.buffer((np.asarray(v, dtype=np.float64) / self.unit).astype("f4").tobytes()),
+                "ibo": self.ctx.buffer(np.asarray(f, dtype="u4").tobytes()),
+                "nbo": self.ctx.buffer((winding * chain.normals(0)).astype("f4").tobytes()) if winding else None}
 
     def _buffers(self, level: int):
         """Vertex array objects (main, depth) of a level of detail, uploaded when first used."""
@@ -302,10 +361,17 @@ class QuickLookRenderer:
     def render(self, frame: QuickLookFrame, width: int, height: int, focal_px: float, cx: float, cy: float,
                model: str = "lambert", albedo: float = 1.0, roughness: float = 0.5,
                supersample: int = 2) -> tuple[np.ndarray, np.ndarray]:
-        """Radiance per unit solar irradiance [sr^-1] and alpha, float32 (height, width)."""
+        """Radiance per unit solar irradiance [sr^-1] and alpha, float32 (height, width).
+
+        A multiple system (``secondaries`` given to the renderer, their poses in ``frame.secondaries``) is
+        drawn by :meth:`_render_system`, which also sets :attr:`body_index`.
+        """
         import moderngl
 
         from .lod import apparent_px
+
+        if self.secondaries:
+            return self._render_system(frame, width, height, focal_px, cx, cy, model, albedo, roughness, supersample)
 
         s = max(1, int(supersample))
         pos = np.asarray(frame.cam_pos_m, dtype=np.float64) / self.unit
@@ -351,6 +417,117 @@ class QuickLookRenderer:
         if s > 1:
             raw = raw.reshape(height, s, width, s, 2).mean(axis=(1, 3))
         return np.ascontiguousarray(raw[..., 0], dtype=np.float32), np.ascontiguousarray(raw[..., 1], dtype=np.float32)
+
+    def _render_system(self, frame: QuickLookFrame, width: int, height: int, focal_px: float, cx: float,
+                       cy: float, model: str, albedo: float, roughness: float,
+                       supersample: int) -> tuple[np.ndarray, np.ndarray]:
+        """Every body of a multiple system, each with its own surface, and the shadows they cast on each
+        other: one orthographic shadow map along the Sun fitted to the whole system (its texels are larger
+        than the one-body map's by the system's size over the primary's), re-rendered every frame as the
+        bodies move. Full meshes (no level of detail), direct light only, like the one-body frames."""
+        import moderngl
+
+        if len(frame.secondaries) != len(self.secondaries):
+            raise ValueError(f"quick-look: {len(frame.secondaries)} secondary poses for {len(self.secondaries)} "
+                             "secondaries")
+        s = max(1, int(supersample))
+        pos = np.asarray(frame.cam_pos_m, dtype=np.float64) / self.unit
+        # each body: model matrix (its frame -> the primary's, scene units), radius [scene units]
+        bodies = [(np.eye(4), 1.0, None)]
+        for sec, (p_k, R_k) in zip(self.secondaries, frame.secondaries):
+            M = np.eye(4)
+            M[:3, :3] = np.asarray(R_k, dtype=np.float64)
+            M[:3, 3] = np.asarray(p_k, dtype=np.float64) / self.unit
+            bodies.append((M, sec["radius"] / self.unit, sec))
+        reach = max(np.linalg.norm(M[:3, 3]) + r for M, r, _ in bodies)  # the system's radius about the primary
+        dists = [np.linalg.norm(pos - M[:3, 3]) for M, _, _ in bodies]
+        near = max(1e-6, 0.999 * min(d - r for d, (_, r, _) in zip(dists, bodies)))
+        far = 1.001 * max(d + r for d, (_, r, _) in zip(dists, bodies))
+        mvp = _projection(width * s, height * s, focal_px * s, cx * s, cy * s, near, far) @ _look(frame.R_body_from_cam, pos)
+        sun = np.asarray(frame.sun_dir, dtype=np.float64) / np.linalg.norm(frame.sun_dir)
+        size = self.shadow_size
+        light = _ortho_light(sun, reach)
+        self.ctx.enable(moderngl.DEPTH_TEST)
+        # the shadow map: every body's depth along the Sun
+        if size not in self._shadow_tex:
+            tex = self.ctx.depth_texture((size, size))
+            tex.compare_func = "<="
+            tex.filter = (moderngl.LINEAR, moderngl.LINEAR)
+            tex.repeat_x = tex.repeat_y = False
+            self._shadow_tex[size] = (tex, self.ctx.framebuffer(depth_attachment=tex))
+        tex, sfbo = self._shadow_tex[size]
+        sfbo.use()
+        sfbo.clear(depth=1.0)
+        self.multi_depth["light_mvp"].write(light.T.astype("f4").tobytes())
+        vaos = []
+        for M, _, sec in bodies:
+            if sec is None:
+                v, f = self.chain.level(0)
+                key = "primary"
+                if key not in self._levels:
+                    vbo = self.ctx.buffer((v / self.unit).astype("f4").tobytes())
+                    ibo = self.ctx.buffer(np.asarray(f, dtype="u4").tobytes())
+                    nbo = (self.ctx.buffer((self._winding * self.chain.normals(0)).astype("f4").tobytes())
+                           if self.smooth else None)
+                    self._levels[key] = {"vbo": vbo, "ibo": ibo, "nbo": nbo, "winding": self._winding,
+                                         "smooth": self.smooth, "count": len(f)}
+                sec = self._levels[key]
+            if "vaos" not in sec:
+                prog = self.multi_progs[bool(sec["smooth"])]
+                content = [(sec["vbo"], "3f", "in_pos")] + ([(sec["nbo"], "3f", "in_normal")] if sec["smooth"] else [])
+                sec["vaos"] = (self.ctx.vertex_array(prog, content, sec["ibo"]),
+                               self.ctx.vertex_array(self.multi_depth, [(sec["vbo"], "3f", "in_pos")], sec["ibo"]))
+            vaos.append((M, sec))
+            self.multi_depth["model_m"].write(M.T.astype("f4").tobytes())
+            sec["vaos"][1].render(moderngl.TRIANGLES)
+        self.shadow_renders += 1
+        fbo = self._fbo3(width * s, height * s)
+        fbo.use()
+        fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
+        tex.use(location=0)
+        texel = 2.0 * reach / size  # [scene units]
+        surfaces = [(model, albedo, roughness)] + [(b["body"].model, b["body"].albedo, b["body"].roughness)
+                                                   for b in self.secondaries]
+        self.triangles = 0
+        for number, ((M, sec), (law, alb, rough)) in enumerate(zip(vaos, surfaces), start=1):
+            vao = sec["vaos"][0]
+            p = vao.program
+            p["mvp"].write(mvp.T.astype("f4").tobytes())
+            p["model_m"].write(M.T.astype("f4").tobytes())
+            p["light_mvp"].write(light.T.astype("f4").tobytes())
+            p["sun_dir"].value = tuple(sun)
+            p["cam_pos"].value = tuple(pos)
+            p["albedo"].value = float(alb)
+            p["roughness"].value = float(rough)
+            p["model"].value = self.MODELS[law]
+            p["shadow_map"].value = 0
+            p["body_id"].value = float(number)
+            p["shadow_bias"].value = 0.5 * (2.0 / size) / 4.0  # depth spans 4 system radii: the same in depth units
+            p["shadow_offset"].value = self.shadow_texels * texel
+            cull = self.cull and sec["winding"] != 0
+            if cull:
+                self.ctx.front_face = "ccw" if sec["winding"] > 0 else "cw"
+                self.ctx.enable(moderngl.CULL_FACE)
+            vao.render(moderngl.TRIANGLES)
+            if cull:
+                self.ctx.disable(moderngl.CULL_FACE)
+            self.triangles += sec["count"]
+        if self.cull:
+            self.ctx.front_face = "ccw" if self._winding > 0 else "cw"
+        raw = np.frombuffer(fbo.read(components=3, dtype="f4"), dtype=np.float32).reshape(height * s, width * s, 3)
+        raw = raw[::-1]
+        if s > 1:
+            raw = raw.reshape(height, s, width, s, 3).mean(axis=(1, 3))
+        self.body_index = np.ascontiguousarray(raw[..., 2], dtype=np.float32)
+        return np.ascontiguousarray(raw[..., 0], dtype=np.float32), np.ascontiguousarray(raw[..., 1], dtype=np.float32)
+
+    def _fbo3(self, width: int, height: int):
+        """A (radiance, alpha, body number) float target with depth, kept while the size stays."""
+        if getattr(self, "_fbo_3", None) is None or self._fbo_3[0] != (width, height):
+            colour = self.ctx.renderbuffer((width, height), components=3, dtype="f4")
+            depth = self.ctx.depth_renderbuffer((width, height))
+            self._fbo_3 = ((width, height), self.ctx.framebuffer(colour, depth))
+        return self._fbo_3[1]
 
     def release(self) -> None:
         """Free the GL context."""

@@ -23,10 +23,13 @@ def render_frames(setup: RenderSetup, frames: list[dict], out: dict[str, Path], 
     ``on_frame(id, facts)`` gets the frame's facts (its item result); ``on_fail(id, message)`` a frame
     that raised while the others go on.
     """
-    from .images import write_exr
+    from .images import INDEX_CHANNEL, body_number, write_exr
     from .quicklook import QuickLookFrame, QuickLookRenderer
 
-    renderer = QuickLookRenderer(setup.vertices, setup.faces)  # full mesh: a product, not a preview
+    from .quicklook import QuickLookBody
+
+    bodies = [QuickLookBody(b.vertices, b.faces, b.reflectance, b.albedo, b.roughness) for b in setup.secondaries]
+    renderer = QuickLookRenderer(setup.vertices, setup.faces, secondaries=bodies)  # full mesh: a product
     device = f"OpenGL: {renderer.gl_renderer}"
     setup.device_used = device
     try:
@@ -34,13 +37,18 @@ def render_frames(setup: RenderSetup, frames: list[dict], out: dict[str, Path], 
             token.check()
             start = time.perf_counter()
             try:
+                poses = tuple((np.array(b["pos_m"]), np.array(b["R_primary_from_sec"]))
+                              for b in spec.get("secondaries", []))
                 frame = QuickLookFrame(np.array(spec["cam_pos_m"]), np.array(spec["R_body_from_cam"]),
-                                       np.array(spec["sun_dir"]))
+                                       np.array(spec["sun_dir"]), poses)
                 radiance, alpha = renderer.render(frame, setup.width, setup.height, setup.focal_px,
                                                   setup.width / 2, setup.height / 2, setup.reflectance,
                                                   setup.albedo, setup.roughness)
                 rgba = np.dstack([radiance, radiance, radiance, alpha]).astype(np.float32)
-                write_exr(out[spec["id"]], {"ViewLayer.Combined": rgba})
+                layers = {"ViewLayer.Combined": rgba}
+                if setup.secondaries:  # which body each pixel shows, as Cycles' object index pass
+                    layers[INDEX_CHANNEL] = body_number(renderer.body_index, alpha)
+                write_exr(out[spec["id"]], layers)
             except Exception as exc:  # one frame failing must not lose the others
                 on_fail(spec["id"], f"{type(exc).__name__}: {exc}")
                 continue

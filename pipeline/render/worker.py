@@ -26,13 +26,15 @@ from pathlib import Path
 SENSOR_WIDTH_MM = 36.0
 
 
-def _build_mesh(bpy, job: dict):
+def _build_mesh(bpy, job: dict, spec: dict | None = None, name: str = "body"):
+    """The mesh object ``name`` from the ``mesh`` entry of ``spec`` (default the job: the primary)."""
     import numpy as np
 
     unit = job["scene_unit_m"]
-    verts = (np.load(job["mesh"]["vertices"]) / unit).astype(np.float32)
-    faces = np.load(job["mesh"]["faces"]).astype(np.int32)
-    mesh = bpy.data.meshes.new("truth")
+    spec = job if spec is None else spec
+    verts = (np.load(spec["mesh"]["vertices"]) / unit).astype(np.float32)
+    faces = np.load(spec["mesh"]["faces"]).astype(np.int32)
+    mesh = bpy.data.meshes.new("truth" if name == "body" else f"truth_{name}")
     mesh.vertices.add(len(verts))
     mesh.vertices.foreach_set("co", verts.ravel())
     mesh.loops.add(faces.size)
@@ -41,7 +43,7 @@ def _build_mesh(bpy, job: dict):
     mesh.polygons.foreach_set("loop_start", np.arange(0, faces.size, 3, dtype=np.int32))
     mesh.update()
     mesh.validate(verbose=False)
-    obj = bpy.data.objects.new("body", mesh)
+    obj = bpy.data.objects.new(name, mesh)
     bpy.context.scene.collection.objects.link(obj)
     return obj
 
@@ -199,6 +201,22 @@ def _setup(bpy, job: dict):
     _build_mesh(bpy, job)
     mat, sun_node = _material(bpy, job["material"])
     bpy.data.objects["body"].data.materials.append(mat)
+    sun_nodes = [sun_node]
+    if job.get("secondaries"):
+        # a multiple system: each secondary its own mesh and material, placed per frame; the object index
+        # pass (primary 1, secondary k: k + 1) tells the bodies' pixels apart downstream. Shadows and
+        # occultations between the bodies are the path tracer's own (shadow rays and camera rays see every
+        # object), as is the light one body reflects onto the other (with max_bounces >= 1).
+        layer.use_pass_object_index = True
+        bpy.data.objects["body"].pass_index = 1
+        for k, sec in enumerate(job["secondaries"]):
+            obj = _build_mesh(bpy, job, sec, f"secondary_{k + 1}")
+            obj.pass_index = k + 2
+            obj.rotation_mode = "QUATERNION"
+            sec_mat, sec_sun = _material(bpy, sec["material"])
+            obj.data.materials.append(sec_mat)
+            sun_nodes.append(sec_sun)
+    sun_node = sun_nodes
     cam_data = bpy.data.cameras.new("camera")
     cam_data.sensor_fit = "HORIZONTAL"
     cam_data.sensor_width = SENSOR_WIDTH_MM
@@ -222,14 +240,20 @@ def _place(bpy, job: dict, frame: dict, camera, lamp, lamp_obj, sun_node) -> Non
     camera.matrix_world = Matrix([cols[0] + [pos[0]], cols[1] + [pos[1]], cols[2] + [pos[2]], [0, 0, 0, 1]])
     dist = math.sqrt(sum(p * p for p in pos))
     reach = job["max_radius_m"] / unit
+    for k, sec in enumerate(frame.get("secondaries", [])):  # every body inside the clip range
+        R_k, p_k = sec["R_primary_from_sec"], [c / unit for c in sec["pos_m"]]
+        bpy.data.objects[f"secondary_{k + 1}"].matrix_world = Matrix(
+            [R_k[0] + [p_k[0]], R_k[1] + [p_k[1]], R_k[2] + [p_k[2]], [0, 0, 0, 1]])
+        reach = max(reach, math.sqrt(sum(c * c for c in p_k)) + job["secondaries"][k]["max_radius_m"] / unit)
     camera.data.clip_start = max(1e-6, 0.5 * (dist - reach))
     camera.data.clip_end = 2.0 * (dist + reach)
     sun = Vector(frame["sun_dir"]).normalized()
     lamp_obj.rotation_mode = "QUATERNION"
     lamp_obj.rotation_quaternion = sun.to_track_quat("Z", "Y")  # lamp shines along its -Z
     lamp.angle = frame["sun_angle_rad"]
-    if sun_node is not None:
-        sun_node.inputs[0].default_value, sun_node.inputs[1].default_value, sun_node.inputs[2].default_value = sun
+    for node in sun_node if isinstance(sun_node, list) else [sun_node]:  # the Sun in the primary's body frame
+        if node is not None:
+            node.inputs[0].default_value, node.inputs[1].default_value, node.inputs[2].default_value = sun
 
 
 def _frame_geometry(scene, camera, job: dict, frame: dict) -> None:

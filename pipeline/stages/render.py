@@ -20,7 +20,7 @@ from .. import report as rep
 from ..registry import backend_key
 from ..render.engines import ENGINES
 from ..stage import Stage, StageContext, section_params
-from .scene import frame_arrays, truth_mesh
+from .scene import frame_arrays, secondary_meshes, truth_mesh
 
 FRAME_EXR = "frame.exr"
 
@@ -57,6 +57,10 @@ class RenderStage(Stage):
                             # auto exposure: samples planned for the brightest pixel at 0.8 x full well
                             **({"auto_exposure_full_well": model.sensor.full_well}
                                if model.sensor.exposure_mode == "auto" else {})},
+            # a multiple system: each secondary's surface (its shape and poses come in the scene's key)
+            **({"secondary_surfaces": [{"albedo": b.albedo, "convention": b.albedo_convention, "model": b.reflectance,
+                                        "roughness": b.roughness, "variation": b.albedo_variation, "seed": b.seed}
+                                       for b in model.secondaries]} if model.secondaries else {}),
         }
 
     def items(self, ctx: StageContext) -> list[str]:
@@ -79,7 +83,8 @@ class RenderStage(Stage):
         verts, faces = truth_mesh(scene)
         folder = ctx.cache.new_folder("render-inputs")
         try:
-            setup = render_setup(ctx.model, frame_arrays(scene), verts, faces, folder, ctx.threads)
+            setup = render_setup(ctx.model, frame_arrays(scene), verts, faces, folder, ctx.threads,
+                                 secondary_meshes(scene))
             ENGINES.get(ctx.model.render.engine).prepare(setup)
             return setup
         except BaseException:
