@@ -205,3 +205,14 @@ def test_a_jet_turns_with_the_nucleus(method):
     # the position angle atan2(-y, x) grows by 360 deg x dt / P
     turn = (angles[1] - angles[0]) % 360.0
     assert turn == pytest.approx(90.0, abs=1.0)
+
+
+def test_a_coma_around_a_multiple_system_is_refused(quick_copy):
+    from pipeline.project import ProjectError, load_project
+
+    moon = {"name": "moon", "role": "secondary", "diameter": "160 m",
+            "orbit": {"a": "1.19 km", "period": "11.92 h"}}
+    binary = load_project(quick_copy).with_changes({"bodies": [moon]})
+    assert binary.model.secondaries  # a valid binary without a coma
+    with pytest.raises((ProjectError, ValueError), match="coma"):
+        binary.with_changes({"coma.enabled": True})

@@ -797,6 +797,14 @@ class ProjectModel(Section):
         return self
 
     @model_validator(mode="after")
+    def _coma_one_body(self) -> "ProjectModel":
+        # the coma is cut, shadowed and dimmed by the primary's truth mesh only: refused, not silently wrong
+        if self.coma.enabled and self.secondaries:
+            raise ValueError("coma.enabled: the coma is modelled around one body; a multiple system "
+                             "([[bodies]] secondaries) would show coma through the secondaries")
+        return self
+
+    @model_validator(mode="after")
     def _approach_outside_body(self) -> "ProjectModel":
         radius = self.body.diameter / 2.0  # volume-equivalent: every shape reaches at least this far somewhere
         if self.encounter is not None and self.encounter.distance <= radius:
