@@ -331,7 +331,8 @@ def has_field_psf(cfg) -> bool:
 
 class FrameOptics:
     """The ``[optics]`` of a run, prepared once (maps and per-pixel factors do not change between frames)
-    and applied per frame by the compose stage; records its own wall and CPU seconds per frame."""
+    and applied per frame by the compose stage. Read-only once built (frames run in threads); each call
+    returns its own wall and CPU seconds (``time.thread_time``: this thread's CPU, not the process')."""
 
     def __init__(self, model):
         cfg, inst = model.optics, model.instrument
@@ -344,25 +345,25 @@ class FrameOptics:
         else:
             self.vignette = None
         self.sigma = field_sigma_map(self.lens, cfg) if has_field_psf(cfg) else None
-        self.seconds = [0.0, 0.0]
 
     @classmethod
     def of(cls, model) -> "FrameOptics | None":
         """The prepared optics of a project model, or None when ``[optics]`` is off."""
         return cls(model) if model.optics.enabled else None
 
-    def _timed(self, fn, *args):
+    @staticmethod
+    def _timed(fn, *args) -> tuple:
         import time
 
-        wall, cpu = time.perf_counter(), time.process_time()
+        wall, cpu = time.perf_counter(), time.thread_time()
         out = fn(*args)
-        self.seconds[0] += time.perf_counter() - wall
-        self.seconds[1] += time.process_time() - cpu
-        return out
+        return out, time.perf_counter() - wall, time.thread_time() - cpu
 
     def radiance(self, radiance: np.ndarray, sun_cam: np.ndarray) -> tuple[np.ndarray, dict]:
-        """Vignetting, distortion resampling and glare of one pinhole radiance frame (sr^-1)."""
-        return self._timed(self._radiance, radiance, sun_cam)
+        """Vignetting, distortion resampling and glare of one pinhole radiance frame (sr^-1); the facts
+        carry this step's ``wall_s`` and ``cpu_s``."""
+        (out, facts), wall, cpu = self._timed(self._radiance, radiance, sun_cam)
+        return out, {**facts, "wall_s": wall, "cpu_s": cpu}
 
     def _radiance(self, radiance, sun_cam):
         out = np.asarray(radiance, np.float64)
@@ -391,12 +392,12 @@ class FrameOptics:
             electrons = np.asarray(electrons, np.float64) * star_factors(u, v, self.lens, self.cfg)
         return ud, vd, electrons
 
-    def blur(self, expected: np.ndarray) -> np.ndarray:
-        """The field-dependent PSF on the expected electrons (identity when no field PSF is set)."""
-        return expected if self.sigma is None else self._timed(field_psf, expected, self.sigma)
-
-    def take_seconds(self) -> tuple[float, float]:
-        """Wall and CPU seconds spent since the last call (one frame's cost)."""
-        out = tuple(self.seconds)
-        self.seconds = [0.0, 0.0]
+    def blur(self, expected: np.ndarray, facts: dict) -> np.ndarray:
+        """The field-dependent PSF on the expected electrons (identity when no field PSF is set); its
+        seconds are added to ``facts`` (those of :meth:`radiance`)."""
+        if self.sigma is None:
+            return expected
+        out, wall, cpu = self._timed(field_psf, expected, self.sigma)
+        facts["wall_s"] += wall
+        facts["cpu_s"] += cpu
         return out

@@ -154,8 +154,7 @@ class ComposeStage(Stage):
         if points is not None:
             expected = expected + convolve(points, kernel)
         if optics is not None:
-            expected = optics.blur(expected)  # the field PSF, in quadrature with the sensor's
-            result["optics"]["wall_s"], result["optics"]["cpu_s"] = optics.take_seconds()
+            expected = optics.blur(expected, result["optics"])  # the field PSF, in quadrature with the sensor's
         if sensor.color == "bayer_rggb":  # neutral surface and solar-coloured stars behind the RGGB filters
             from ..render.sensor import bayer_factors
 
