@@ -4,9 +4,9 @@ the same frames without it, and a figure of what it does.
 The project (default: the optics example) is cut to a few frames (``--times``, seconds from closest
 approach) and rendered once; the compose stage then runs once per variant on those same renders:
 ``none`` (optics off), each effect alone with the project's own settings (``distortion``, ``vignetting``,
-``field_psf``, ``glare``) and ``all``. Each compose run is repeated (``--force``) and the best is kept:
-wall and CPU seconds of this process per frame (the frames run on one thread: ``--jobs 1``), and the
-optics step alone (its own timer inside the compose stage). The figure (``--figure``) shows each frame's
+``field_psf``, ``glare``) and ``all``, all at one fixed exposure. Each compose run is repeated
+(``--force``) and the best is kept: the compose stage's wall and CPU seconds per frame from the run's
+manifest (``--jobs 1``), and the optics step alone (its own timer inside the compose stage, thread CPU). The figure (``--figure``) shows each frame's
 noise-free expected electrons per variant on the same asinh stretch, and the change against ``none``.
 
 Usage: ``python benchmarks/bench_optics.py [--times -17 0] [--repeat 3] [--out build/bench/optics.json]
@@ -20,7 +20,6 @@ import json
 import shutil
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
@@ -51,15 +50,16 @@ def variants(optics) -> dict[str, dict]:
 
 
 def timed_compose(path: Path, cache: Path, out: Path, repeat: int) -> tuple[float, float]:
-    """Best wall and CPU seconds of the compose stage (renders cached) over ``repeat`` forced runs."""
+    """Best wall and CPU seconds of the compose stage itself (the manifest's, renders cached) over
+    ``repeat`` forced runs."""
     best = (float("inf"), float("inf"))
     for _ in range(repeat):
-        wall, cpu = time.perf_counter(), time.process_time()
         outcome = run_batch(path, cache_dir=cache, out_dir=out, stages=["compose"], force=True, jobs=1)
-        wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
         if outcome.status != "ok":
             raise SystemExit(f"compose failed: {outcome.runs[0].error}")
-        best = (min(best[0], wall), min(best[1], cpu))
+        stages = json.loads((out / "manifest.json").read_text())["stages"]
+        s = next(s for s in stages if s["name"] == "compose")
+        best = (min(best[0], float(s["seconds"])), min(best[1], float(s["cpu_s"])))
     return best
 
 
@@ -99,6 +99,8 @@ def main() -> int:
     parser.add_argument("--project", default=str(ROOT / "resources" / "examples" / "optics_flyby.sispo"))
     parser.add_argument("--times", type=float, nargs="+", default=[-17.0, 0.0])
     parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--exposure", default="0.3 ms", help="fixed exposure of every variant (auto exposure "
+                        "would rescale each variant to its own peak and hide what the effect does to the flux)")
     parser.add_argument("--out", default=str(ROOT / "build" / "bench" / "optics.json"))
     parser.add_argument("--figure", default=str(ROOT / "docs" / "figures" / "optics_effects.png"))
     parser.add_argument("--work", default=None, help="folder for the projects and cache (default: a temporary one)")
@@ -110,7 +112,8 @@ def main() -> int:
         print(f"{args.project}: [optics] is off; nothing to measure", file=sys.stderr)
         return 2
     base = project.with_changes({"sampling.mode": "list", "sampling.frames": len(args.times),
-                                 "sampling.times": [f"{t} s" for t in args.times], "render.noise_check": False})
+                                 "sampling.times": [f"{t} s" for t in args.times], "render.noise_check": False,
+                                 "sensor.exposure_mode": "fixed", "sampling.exposure": args.exposure})
     rows, frames = [], {}
     for name, change in variants(project.model.optics).items():
         folder = work / name
@@ -130,6 +133,7 @@ def main() -> int:
         rows.append({"variant": name, "compose_wall_s_per_frame": wall / n, "compose_cpu_s_per_frame": cpu / n,
                      "optics_step_wall_s": step.get("wall_s_mean", 0.0), "optics_step_cpu_s": step.get("cpu_s_mean", 0.0),
                      "glare_pst_max": step.get("glare_pst_max", 0.0), "unrendered_px_max": step.get("unrendered_px_max", 0),
+                     "saturated_frames": summary["saturated_frames"],
                      "sum_expected_e": [float(f.sum()) for f in frames[name]]})
     none = rows[0]
     inst = project.model.instrument

@@ -1,7 +1,8 @@
 """Camera optics (pipeline/render/optics.py): distortion, vignetting, field PSF, veiling glare.
 
 References and tolerances:
-* distortion: COLMAP's own OPENCV / FULL_OPENCV projection (``pycolmap.Camera.img_from_cam``) to 1e-9 px;
+* distortion: flux of each source kept (area ratio: the Jacobian, checked numerically to 1e-8) to 1 %;
+  COLMAP's own OPENCV / FULL_OPENCV projection (``pycolmap.Camera.img_from_cam``) to 1e-9 px;
   undistorting a distorted frame with the known coefficients returns the pinhole frame's point positions
   to <= 0.05 px (issue 20), measured by centroids of pixel-integrated Gaussian spots; a wrong k1 fails it;
 * vignetting: the cos^4 law (Smith, Modern Optical Engineering, 4th ed., sect. 9.5) to 1e-12 relative;
@@ -224,3 +225,36 @@ def test_glare_radiance_gives_the_pst_irradiance_and_is_brighter_on_the_sun_side
     assert rate == pytest.approx(facts["glare_pst"] * solar_photon_flux(d) * inst.pixel_pitch**2, rel=1e-12)
     assert frame[:, -1].mean() > frame[:, 0].mean()  # the Sun is at +x
     assert frame.mean() == pytest.approx(facts["glare_radiance"], rel=1e-9)
+
+
+def test_the_jacobian_is_the_numerical_derivative_of_the_distortion():
+    rng = np.random.default_rng(2)
+    x, y = rng.uniform(-0.5, 0.5, 50), rng.uniform(-0.4, 0.4, 50)
+    h = 1e-6
+    for lens in (LENS, LENS_K3):
+        ax = (np.array(optics.distort(x + h, y, lens)) - np.array(optics.distort(x - h, y, lens))) / (2 * h)
+        ay = (np.array(optics.distort(x, y + h, lens)) - np.array(optics.distort(x, y - h, lens))) / (2 * h)
+        numeric = ax[0] * ay[1] - ay[0] * ax[1]
+        np.testing.assert_allclose(optics.jacobian_det(x, y, lens), numeric, rtol=1e-8)
+
+
+def test_distortion_keeps_the_flux_of_each_source():
+    """The entrance pupil collects a source's flux whatever the lens does: resampled spots (like the
+    analytically moved stars) keep their flux to 0.3 %, though barrel distortion shrinks their images."""
+    import types
+
+    pinhole, u, v = spots(LENS)
+    model = types.SimpleNamespace(
+        instrument=types.SimpleNamespace(width=320, height=256, focal_length=400 * 1e-5, pixel_pitch=1e-5,
+                                         aperture=1e-3),
+        optics=Cfg(k1=LENS.k1, k2=LENS.k2, k3=0.0, p1=LENS.p1, p2=LENS.p2))
+    out, facts = optics.FrameOptics(model).radiance(pinhole, np.array([0.0, 0.0, -1.0]))
+    ud, vd = optics.distort_points(u, v, LENS)
+    keep = interior(ud, vd, LENS) & interior(u, v, LENS)
+    sums = np.array([out[int(round(y)) - 7:int(round(y)) + 7, int(round(x)) - 7:int(round(x)) + 7].sum()
+                     for x, y in zip(ud[keep], vd[keep])])
+    # per spot within 1 % (resampling a 1.3 px spot at scattered sub-pixel phases), on average within 0.3 %
+    assert np.abs(sums / 1000.0 - 1).max() < 0.01 and abs(sums.mean() / 1000.0 - 1) < 3e-3
+    without = optics.remap(pinhole, optics.distortion_maps(LENS))  # sampling the radiance alone loses flux
+    assert without.sum() < 0.97 * pinhole.sum()
+    assert facts["wall_s"] > 0 and facts["cpu_s"] >= 0

@@ -20,7 +20,12 @@ Models (each off unless the project asks for it):
   1e-12) and the pinhole radiance is sampled there (Lanczos-4, its ringing clipped at 0: radiance is never
   negative; measured on Gaussian spots of sigma 0.8-1.3 px, the distort + undistort round trip moves
   centroids by <= 0.04 px with it, by up to 0.11 px with bilinear sampling). Radiance is conserved along a
-  ray, so sampling it (not redistributing flux) is the right operation. Samples that fall outside the rendered
+  ray, but the entrance pupil collects the same flux from an object whatever the lens does with it, so each
+  sample is multiplied by the local area ratio (the object-space solid angle of the distorted pixel over
+  the pinhole pixel's: the Jacobian determinant of the undistortion). A barrel-compressed body is then
+  brighter per pixel and keeps its total flux, as stars do (deposited with their flux at the distorted
+  positions). Measured vignetting profiles that already include this are not what the cos^4 law assumes:
+  a measured profile is applied as it is, on top. Samples that fall outside the rendered
   pinhole field are sky when the body's render window does not touch the frame edge (then exact); when
   it does, they are unknown: they are set to zero and *counted* in the item result
   (``optics_unrendered_px``, shown in the report), never silently.
@@ -161,6 +166,26 @@ def distortion_maps(lens: Lens) -> tuple[np.ndarray, np.ndarray]:
     xd, yd = pixel_grid(lens)
     x, y = undistort(xd, yd, lens)
     return ((x * lens.f_px + lens.cx - 0.5).astype(np.float32), (y * lens.f_px + lens.cy - 0.5).astype(np.float32))
+
+
+def jacobian_det(x: np.ndarray, y: np.ndarray, lens: Lens) -> np.ndarray:
+    """det d(x_d, y_d) / d(x, y) of :func:`distort` at normalised pinhole coordinates (analytic)."""
+    k1, k2, k3, p1, p2 = lens.k1, lens.k2, lens.k3, lens.p1, lens.p2
+    r2 = x * x + y * y
+    radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    dradial = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)
+    a = radial + 2 * x * x * dradial + 2 * p1 * y + 6 * p2 * x
+    b = 2 * x * y * dradial + 2 * p1 * x + 2 * p2 * y
+    d = radial + 2 * y * y * dradial + 6 * p1 * y + 2 * p2 * x
+    return a * d - b * b
+
+
+def area_ratio(lens: Lens) -> np.ndarray:
+    """Per distorted output pixel: the pinhole area it covers over its own area (1 / the forward Jacobian
+    determinant at its undistorted position): the factor that keeps the flux of a resampled image."""
+    xd, yd = pixel_grid(lens)
+    x, y = undistort(xd, yd, lens)
+    return 1.0 / jacobian_det(x, y, lens)
 
 
 def undistortion_maps(lens: Lens) -> tuple[np.ndarray, np.ndarray]:
@@ -339,6 +364,7 @@ class FrameOptics:
         self.cfg, self.lens = cfg, Lens.from_model(model)
         self.aperture_m, self.focal_m = inst.aperture, inst.focal_length
         self.maps = distortion_maps(self.lens) if self.lens.distorted else None
+        self.area = area_ratio(self.lens) if self.lens.distorted else None
         if cfg.vignetting != "none":
             x, y = pixel_grid(self.lens)
             self.vignette = vignetting(field_angle(x, y), cfg.vignetting, cfg.vignetting_profile)
@@ -373,7 +399,7 @@ class FrameOptics:
         if self.maps is not None:
             beyond = outside(self.maps, self.lens.width, self.lens.height)
             border = np.concatenate([out[0], out[-1], out[:, 0], out[:, -1]])
-            out = remap(out, self.maps)
+            out = remap(out, self.maps) * self.area  # flux-conserving: see the module's docstring
             # samples beyond the pinhole field are sky unless the body reaches the rendered frame's border
             facts["unrendered_px"] = int(beyond.sum()) if bool((border > 0).any()) else 0
         glare, gfacts = glare_radiance(self.lens, sun_cam, self.cfg, self.aperture_m, self.focal_m)
