@@ -84,7 +84,8 @@ def raycast(field, R, centre, sun, f_px, size, law, albedo=1.0, sub=3):
         r = mu0
     else:
         r = mu0 / np.maximum(mu0 + mu, 1e-3)
-    r = np.where(lit, albedo * r, 0.0)
+    a = albedo(p[..., 0], p[..., 1]) if callable(albedo) else albedo
+    r = np.where(lit, a * r, 0.0)
     inside = (np.abs(p[..., 0]) <= 1.5 * EXTENT) & (np.abs(p[..., 1]) <= 1.5 * EXTENT)  # beyond the mesh
     return np.where(inside, r, 0.0).mean(axis=-1)
 
@@ -100,13 +101,13 @@ def plane_mesh(k):
     return verts, faces
 
 
-def scene(field, law, suns, cameras, size=150, f_px=340.0, sun_error_deg=0.0, gains=None):
+def scene(field, law, suns, cameras, size=150, f_px=340.0, sun_error_deg=0.0, gains=None, albedo=1.0):
     rng = np.random.default_rng(3)
     images, Rs, cs, ss = [], [], [], []
     for k, (sun, centre) in enumerate(((s, c) for c in cameras for s in suns)):
         R = look_at(np.asarray(centre, float))
         gain = 1.0 if gains is None else float(rng.uniform(0.7, 1.3))
-        images.append(gain * raycast(field, R, np.asarray(centre, float), sun, f_px, size, law))
+        images.append(gain * raycast(field, R, np.asarray(centre, float), sun, f_px, size, law, albedo=albedo))
         told = sun
         if sun_error_deg:
             # the Sun's elevation mistold by sun_error_deg (rotation about the horizontal axis normal to it)
@@ -185,3 +186,65 @@ def test_reflectance_laws_reference_values():
     np.testing.assert_allclose(shading.reflectance("oren_nayar", mu0, mu, g, roughness=0.0), mu0)
     with pytest.raises(ValueError):
         shading.reflectance("hapke", mu0, mu, g)
+
+
+def flat(x, y):
+    """No relief at all (the stereo start is right)."""
+    return np.zeros_like(x), np.zeros_like(x), np.zeros_like(x)
+
+
+def stripes(x, y):
+    """Albedo stripes across x (+/- 30 %, 0.4 units apart): under a Sun along x they shade like slopes."""
+    return 1.0 + 0.3 * np.sin(2 * np.pi * x / 0.4)
+
+
+def _backend_case(tmp_path, field, suns, albedo=1.0):
+    """The registered backend on 16-bit PNG frames of a height field."""
+    import cv2
+
+    from pipeline.reconstruct.frames import Intrinsics
+    from pipeline.reconstruct.refine import REFINERS
+
+    verts, faces = plane_mesh(25)
+    views = scene(field, "lommel_seeliger", suns, CAMERAS, size=120, f_px=270.0, gains=True, albedo=albedo)
+    frames, sun_cam, names = {}, {}, []
+    for k, img in enumerate(views.images):
+        name = f"f{k:04d}"
+        path = tmp_path / f"{name}.png"
+        cv2.imwrite(str(path), np.round(img / views.images.max() * 60000).astype(np.uint16))
+        frames[name], sun_cam[name] = path, views.R[k] @ views.sun[k]
+        names.append(name)
+    model = {"names": np.array(names), "R": views.R, "centres": views.centres,
+             "points": anchors(field, verts, count=20)}
+
+    class Cfg:
+        refine_frames, refine_views, refine_margin = 16, 8, 0.05
+
+    class Body:
+        reflectance, roughness = "lommel_seeliger", 0.5
+
+    lines = []
+    out, scalars, facts = REFINERS.get("photoclinometry").refine(
+        verts, faces, model, frames, sun_cam, Intrinsics(120, 120, 270.0, 60.0, 60.0), Cfg, Body, None, lines.append)
+    return verts, out, scalars, facts, lines
+
+
+def test_the_backend_keeps_a_refinement_that_predicts_held_out_frames(tmp_path):
+    verts, out, scalars, facts, lines = _backend_case(tmp_path, bump, SUNS)
+    assert facts["frames_held_out"] == ["f0003", "f0007"]  # every fourth frame, never fitted
+    assert facts["accepted"], facts["note"]
+    assert facts["holdout_rms_refined"] < 0.5 * facts["holdout_rms_stereo"]
+    truth = bump(verts[:, 0], verts[:, 1])[0]
+    inner = np.max(np.abs(verts[:, :2]), axis=1) < 0.9
+    assert np.sqrt(np.mean((out[inner, 2] - truth[inner]) ** 2)) < 0.05 * np.ptp(truth)
+    assert set(scalars) == {"albedo", "displacement_m"} and any("level 0" in line for line in lines)
+
+
+def test_the_backend_keeps_the_stereo_mesh_when_albedo_would_be_read_as_slope(tmp_path):
+    # a flat plane with albedo stripes, fitted under a Sun along the stripes' gradient only, checked under a
+    # Sun across it: the refinement corrugates the plane, and the held-out frames say so
+    suns = [sun_vector(0.0, 45.0), sun_vector(0.0, 55.0), sun_vector(0.0, 65.0), sun_vector(90.0, 55.0)]
+    verts, out, _, facts, _ = _backend_case(tmp_path, flat, suns, albedo=stripes)
+    assert not facts["accepted"], facts["note"]
+    assert facts["note"].startswith("photoclinometry rejected, the stereo mesh is kept")
+    assert np.abs(out[:, 2]).max() > 0.0  # it did refine (and would have been wrong)

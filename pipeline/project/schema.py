@@ -17,6 +17,7 @@ from ..compress.codecs import CODECS
 from ..reconstruct.dense_methods import DENSE_METHODS
 from ..reconstruct.mappers import MAPPERS
 from ..reconstruct.meshers import MESHERS
+from ..reconstruct.refine import REFINERS
 from ..render.engines import ENGINES
 from .fields import (
     Angle,
@@ -600,6 +601,18 @@ class Reconstruction(Section):
     poisson_depth: Optional[integer(ge=5, le=14)] = Field(
         None, description="Octree depth of the Poisson reconstruction; default: cells of about two point spacings.")
     mesh_max_faces: integer(ge=1000, le=50_000_000) = Field(200_000, description="Mesh decimated (QEM) above this.")
+    refine: backend_name(REFINERS, ("none",)) = Field(
+        "none", title="Mesh refinement",
+        description="Refiner of the stereo mesh (pipeline/reconstruct/refine/): 'photoclinometry' (shape from "
+                    "shading over the frames, kept only when it predicts held-out frames better), or 'none'.")
+    refine_frames: integer(ge=2, le=1000) = Field(
+        16, title="Refinement frames", description="Photoclinometry: frames used at most (evenly spread; every "
+                                                    "fourth is held out for the check).")
+    refine_views: integer(ge=1, le=64) = Field(
+        8, title="Views per vertex", description="Photoclinometry: observations per vertex at most (bounded memory).")
+    refine_margin: number(ge=0, le=0.5) = Field(
+        0.05, title="Refinement margin", description="Photoclinometry: how much lower (fraction) the held-out "
+                                                      "residual must be than the stereo mesh's to keep the refinement.")
     intrinsics: Literal["known", "estimate"] = Field(
         "known", title="Camera intrinsics", description="'known': the camera (and the [optics] distortion, as "
         "COLMAP's OPENCV/FULL_OPENCV camera) is given and fixed; 'estimate': the distortion coefficients are "

@@ -19,13 +19,15 @@ from pathlib import Path
 
 from .. import report as rep
 from ..stage import Stage, StageContext, section_params
-from .reconstruct import MESH, MODEL
+from .reconstruct import MESH, MESH_REFINED, MODEL
 from .scene import frame_arrays, truth_mesh
 
 RECON_ERROR = "recon_error.ply"
 TRUTH_COMPLETENESS = "truth_completeness.ply"
 OVERLAY = "overlay.png"
 ERRORS = "errors.png"
+REFINED_ERROR = "refined_error.ply"
+REFINED_OVERLAY = "overlay_refined.png"
 
 
 class EvaluateStage(Stage):
@@ -33,7 +35,7 @@ class EvaluateStage(Stage):
 
     name = "evaluate"
     title = "Evaluation against the truth"
-    STAGE_VERSION = 4  # 4: mission / shape / bound scores, scored_model, fscore_all
+    STAGE_VERSION = 5  # 4: mission / shape / bound scores, scored_model, fscore_all; 5: the refined mesh
     depends_on = ("scene", "reconstruct")
     outputs = {
         RECON_ERROR: "the chosen mesh (or its points) in the body frame [m], per-vertex error_m: signed distance "
@@ -42,6 +44,8 @@ class EvaluateStage(Stage):
                             "and observed",
         OVERLAY: "truth / error / completeness side by side",
         ERRORS: "distance histograms",
+        REFINED_ERROR: "with reconstruction.refine: the refined mesh in the body frame [m], per-vertex error_m",
+        REFINED_OVERLAY: "with reconstruction.refine: truth / refined mesh's error / completeness side by side",
     }
 
     def params(self, model) -> dict:
@@ -186,8 +190,19 @@ class EvaluateStage(Stage):
             self._write_overlays(ctx, folder, pts, None, signed, truth_v, truth_f, samples, observed,
                                  metrics.nearest_point_distance(truth_v, pts), tau, scene, frames)
             result["metrics"] = result["sparse"]
-        result["scores"] = sc
         timings["mesh_s"] = time.monotonic() - t0
+        refine = recon.get("refine") or {}
+        if refine.get("file") and mesh_file.exists() and recon_entry.file(refine["file"]).exists():
+            t0 = time.monotonic()
+            ctx.progress.message(self.name, "scoring the refined mesh")
+            refined = self._refined(ctx, folder, recon_entry.file(refine["file"]), placed[chosen],
+                                    scored == scores.BOUND, truth, truth_v, truth_f, samples, observed, tau, radius,
+                                    measure, scene, frames, series)
+            sc[scores.BOUND if scored == scores.BOUND else scores.MISSION]["refined"] = refined["headline"]
+            sc[scores.SHAPE].update(refined=refined["shape"], refined_fit=refined["shape_fit"])
+            result["refined"] = {**refined, "accepted": bool(refine.get("accepted")), "note": refine.get("note", "")}
+            timings["refined_s"] = time.monotonic() - t0
+        result["scores"] = sc
         (folder / ERRORS).write_bytes(error_histogram(series, radius, tau))
         result["timings_s"] = {**timings, "total_s": time.monotonic() - started}
         return result
@@ -242,6 +257,44 @@ class EvaluateStage(Stage):
         vertex_err = truth.signed(verts, exact_below=0.1 * radius)
         self._write_overlays(ctx, folder, verts, faces, vertex_err, truth_v, truth_f, samples, observed,
                              recon.query(truth_v, exact_below=2.0 * tau)[0], tau, scene, frames)
+        return {"headline": headline, "shape": shape, "shape_fit": fit, "vertices": int(len(verts)),
+                "faces": int(len(faces))}
+
+    def _refined(self, ctx, folder, path, placed, is_bound: bool, truth, truth_v, truth_f, samples, observed, tau,
+                 radius, measure, scene, frames, series) -> dict:
+        """The refined mesh scored like the stereo mesh: the same mission placement (its vertices are in the
+        same model frame) and its own rigid shape fit (started from the sparse model's fit)."""
+        import numpy as np
+        import trimesh
+
+        from ..evaluate import align, metrics, scores
+        from ..evaluate.distance import MeshDistance
+        from ..evaluate.figures import overlay_figure
+        from ..reconstruct.surface import write_scalar_ply
+        from scipy.spatial import cKDTree
+
+        cfg = ctx.model.evaluation
+        mesh = trimesh.load(path, process=False, force="mesh")
+        mission, motion, _, _ = placed
+        raw = np.asarray(mesh.vertices, float)
+        verts = raw if is_bound else align.apply(*mission, raw)
+        faces = np.asarray(mesh.faces)
+        headline, signed = measure(verts, faces)
+        series.append(("refined mesh, bound" if is_bound else "refined mesh, mission", np.abs(signed), False))
+        shape, fit = None, None
+        if cfg.icp:
+            rs, _ = metrics.sample_surface(verts, faces, cfg.sample_points, cfg.seed + 1)
+            dR, dt, fit = scores.shape_fit(rs, truth, radius, {} if is_bound else {"sparse shape fit": motion},
+                                           seed=cfg.seed)
+            shape, s_signed = measure(verts @ dR.T + dt, faces)
+            series.append(("refined mesh, shape", np.abs(s_signed), False))
+        vertex_err = truth.signed(verts, exact_below=0.1 * radius)
+        write_scalar_ply(folder / REFINED_ERROR, verts, scalars={"error_m": vertex_err}, faces=faces)
+        truth_dist = MeshDistance(verts, faces).query(truth_v, exact_below=2.0 * tau)[0]
+        obs_v = observed[cKDTree(samples).query(truth_v, k=1)[1]]
+        ca = frames[int(np.argmin(scene["distance_m"][frames]))]
+        (folder / REFINED_OVERLAY).write_bytes(overlay_figure(truth_v, truth_f, verts, faces, vertex_err, truth_dist,
+                                                              obs_v, tau, scene["cam_pos_body_m"][ca], seed=cfg.seed))
         return {"headline": headline, "shape": shape, "shape_fit": fit, "vertices": int(len(verts)),
                 "faces": int(len(faces))}
 
@@ -310,7 +363,10 @@ class EvaluateStage(Stage):
             path = entry.file(name)
             if path.exists():
                 body += rep.img_tag(path.read_bytes(), name)
-        return [(self.title, body)]
+        sections = [(self.title, body)]
+        if r.get("refined"):
+            sections.append(("Photoclinometry: stereo against refined", refined_html(r, entry)))
+        return sections
 
     def study_report(self, points) -> list[tuple[str, str]]:
         """Reconstruction accuracy and completeness against the data volume sent, across the runs."""
@@ -350,7 +406,7 @@ def headline_html(r: dict) -> str:
     body = (f"<p{cls}><b>Scored model: {rep.escape(r['chosen'])} ({rep.escape(choice['scored_model'])})</b>: "
             f"{rep.escape(choice['how'])}.</p>")
     rows = []
-    for product in ("mesh", "sparse"):
+    for product in ("mesh", "refined", "sparse"):
         cells = {score: r["scores"][score].get(product) for score in SCORES}
         if all(m is None for m in cells.values()):
             continue
@@ -372,6 +428,33 @@ def headline_html(r: dict) -> str:
     body += (f"<p>Observed surface (lit and seen in at least one frame): {100 * r['observed_fraction']:.1f} % of the "
              f"body; F observed uses the completeness of that part, F whole surface that of the whole body. "
              f"mission: {DESCRIPTIONS[MISSION]}; shape: {DESCRIPTIONS[SHAPE]}; bound: {DESCRIPTIONS[BOUND]}.</p>")
+    return body
+
+
+def refined_html(r: dict, entry) -> str:
+    """Stereo-only and refined mesh side by side: the decision of the observable check, the scores, the maps."""
+    from ..evaluate.scores import BOUND, MISSION, SHAPE
+
+    ref = r["refined"]
+    head = BOUND if r["scores"][BOUND].get("refined") is not None else MISSION
+    stereo_m, refined_m = r["scores"][head].get("mesh"), r["scores"][head].get("refined")
+    stereo_s, refined_s = r["scores"][SHAPE].get("mesh"), r["scores"][SHAPE].get("refined")
+    verdict = "kept (it is the result)" if ref["accepted"] else "rejected by the held-out check (the stereo mesh is the result)"
+    body = f"<p>Refined mesh {verdict}: {rep.escape(ref['note'])}. The check uses only the frames; the scores below " \
+           "use the truth and are shown for both meshes whatever the check decided.</p>"
+    rows = []
+    for label, key, fmt in (("accuracy median [m] (% R)", "accuracy_median", None),
+                            ("accuracy p95 [m] (% R)", "accuracy_p95", None),
+                            ("completeness observed [%]", "completeness_observed", "pct"),
+                            ("F observed", "fscore", "f")):
+        cell = lambda m: "–" if m is None else (_m_pct(m, key) if fmt is None else  # noqa: E731
+                                               f"{100 * m[key]:.1f}" if fmt == "pct" else f"{m[key]:.3f}")
+        rows.append([label, cell(stereo_m), cell(refined_m), cell(stereo_s), cell(refined_s)])
+    body += rep.table(["", f"stereo, {head}", f"refined, {head}", "stereo, shape", "refined, shape"], rows, (1, 2, 3, 4))
+    for name, title in ((OVERLAY, "stereo mesh"), (REFINED_OVERLAY, "refined mesh")):
+        path = entry.file(name)
+        if path.exists():
+            body += f"<p class='muted'>{title}: truth / error / completeness</p>" + rep.img_tag(path.read_bytes(), title)
     return body
 
 

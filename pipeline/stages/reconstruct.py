@@ -21,6 +21,7 @@ from .. import report as rep
 from ..reconstruct.dense_methods import DENSE_METHODS
 from ..reconstruct.mappers import MAPPERS
 from ..reconstruct.meshers import MESHERS
+from ..reconstruct.refine import REFINERS
 from ..registry import backend_key
 from ..stage import Stage, StageContext, section_params
 from .compose import SCIENCE
@@ -38,6 +39,7 @@ DENSE_POINTS = "dense_points.ply"
 MESH = "mesh.ply"
 MESH_STEM = "mesh"
 WATERTIGHT = "mesh_watertight.ply"
+MESH_REFINED = "mesh_refined.ply"
 
 MIN_DENSE_POINTS = 500
 
@@ -47,7 +49,7 @@ class ReconstructStage(Stage):
 
     name = "reconstruct"
     title = "Reconstruction"
-    STAGE_VERSION = 11
+    STAGE_VERSION = 12  # 12: reconstruction.refine (photoclinometry), mesh_refined.ply
     depends_on = ("scene", "compose", "compress")
     outputs = {
         SPARSE: "the chosen COLMAP model (cameras.bin, images.bin, points3D.bin), model frame",
@@ -62,6 +64,9 @@ class ReconstructStage(Stage):
         f"{MESH_STEM}.glb": "the same mesh as glTF binary",
         WATERTIGHT: "the closed surface before trimming (Poisson), model frame: it invents the unseen side, "
                     "so it is never the scored mesh",
+        MESH_REFINED: "with reconstruction.refine: the refined mesh, model frame, per-vertex albedo (relative) and "
+                      "displacement_m along the stereo normals; result refine.accepted says whether it passed the "
+                      "held-out check (else mesh.ply stays the result)",
     }
 
     def params(self, model) -> dict:
@@ -69,7 +74,8 @@ class ReconstructStage(Stage):
         inst, cfg = section_params(model.instrument), model.reconstruction
         backends = {"mappers": [backend_key(MAPPERS.get(n)) for n in cfg.mappers],
                     "dense": None if cfg.dense == "none" else backend_key(DENSE_METHODS.get(cfg.dense)),
-                    "mesh": None if cfg.mesh == "none" else backend_key(MESHERS.get(cfg.mesh))}
+                    "mesh": None if cfg.mesh == "none" else backend_key(MESHERS.get(cfg.mesh)),
+                    "refine": None if cfg.refine == "none" else backend_key(REFINERS.get(cfg.refine))}
         navigation = section_params(model.navigation) if any(MAPPERS.get(n).needs_navigation
                                                                for n in cfg.mappers) else None
         from ..reconstruct.frames import Intrinsics
@@ -78,8 +84,12 @@ class ReconstructStage(Stage):
         # the camera model and distortion only when not a pinhole: a project without optics keeps its key
         lens = {"lens": {"intrinsics": cfg.intrinsics, "model": intr.model, "distortion": list(intr.distortion)}} \
             if intr.model != "PINHOLE" else {}
+        refine = None if cfg.refine == "none" else {  # what the forward model of the refinement reads
+            "body": {k: section_params(model.body)[k] for k in ("reflectance", "roughness")},
+            "sensor_bias": section_params(model.sensor)["bias"], "bit_depth": model.instrument.bit_depth,
+            "navigation": section_params(model.navigation) if model.navigation.enabled else None}
         return {"reconstruction": section_params(model.reconstruction, exclude=("intrinsics",)), "backends": backends,
-                "navigation": navigation,
+                "navigation": navigation, **({"refine": refine} if refine else {}),
                 "camera": {k: inst[k] for k in ("width", "height", "pixel_pitch", "focal_length")}, **lens}
 
     def run(self, ctx: StageContext, folder: Path, items) -> dict:
@@ -171,6 +181,13 @@ class ReconstructStage(Stage):
                                                             camera.params), intr.pinhole
             products.update(self._surface(ctx, folder, work, arrays, dense_images, dense_intr, result["notes"],
                                           timings))
+            if cfg.refine != "none" and intr.model != "PINHOLE":
+                # the refiner's forward model is a pinhole on the received (linear) frames, which are distorted
+                result["refine"] = {"accepted": False, "note": f"{cfg.refine} not run: it models a pinhole camera "
+                                                               f"and the frames carry {intr.model} distortion"}
+                result["notes"].append(result["refine"]["note"] + ".")
+            elif cfg.refine != "none":
+                result["refine"] = self._refine(ctx, folder, arrays, frames, scene, intr, result["notes"], timings)
         result.update(products)
         result["timings_s"] = timings
         features = None
@@ -263,6 +280,40 @@ class ReconstructStage(Stage):
             notes.append(f"only {len(points)} points: no mesh.")
         timings["mesh_s"] = time.monotonic() - started
         return out
+
+    def _refine(self, ctx: StageContext, folder: Path, arrays: dict, frames: dict, scene: dict, intr, notes: list[str],
+                timings: dict) -> dict:
+        """The refiner on the stereo mesh: :data:`MESH_REFINED` and its facts (accepted or not, and why)."""
+        import numpy as np
+        import trimesh
+
+        from ..reconstruct import surface
+
+        started = time.monotonic()
+        refiner = REFINERS.get(ctx.model.reconstruction.refine)
+        if not (folder / MESH).exists():
+            notes.append(f"{refiner.title}: no stereo mesh to refine.")
+            return {"accepted": False, "note": "no stereo mesh to refine"}
+        mesh = trimesh.load(folder / MESH, process=False, force="mesh")
+        # the Sun in each camera's frame, from what the mission knows of the attitude (star trackers)
+        if ctx.model.navigation.enabled:
+            from ..scene.navigation import knowledge
+
+            R_known = knowledge(scene, ctx.model.navigation).R_cam_from_body
+        else:
+            R_known = scene["R_cam_from_body"]
+        sun_cam = {name: R_known[int(name[1:])] @ scene["sun_dir_body"][int(name[1:])] for name in frames}
+        ctx.progress.message(self.name, refiner.title)
+        verts, scalars, facts = refiner.refine(
+            np.asarray(mesh.vertices, float), np.asarray(mesh.faces), arrays, frames, sun_cam, intr,
+            ctx.model.reconstruction, ctx.model.body, ctx.token, lambda text: ctx.progress.message(self.name, text),
+            dark_level=float(ctx.model.sensor.bias), saturation=float(2 ** ctx.model.instrument.bit_depth - 1))
+        if verts is not None:
+            surface.write_scalar_ply(folder / MESH_REFINED, verts, scalars=scalars, faces=np.asarray(mesh.faces))
+            facts["file"] = MESH_REFINED
+        notes.append(facts["note"])
+        timings["refine_s"] = time.monotonic() - started
+        return facts
 
     def report(self, ctx: StageContext, entry) -> list[tuple[str, str]]:
         r = entry.result
