@@ -307,13 +307,26 @@ class ReconstructStage(Stage):
         verts, scalars, facts = refiner.refine(
             np.asarray(mesh.vertices, float), np.asarray(mesh.faces), arrays, frames, sun_cam, intr,
             ctx.model.reconstruction, ctx.model.body, ctx.token, lambda text: ctx.progress.message(self.name, text),
-            dark_level=float(ctx.model.sensor.bias), saturation=float(2 ** ctx.model.instrument.bit_depth - 1))
+            dark_level=float(ctx.model.sensor.bias), saturation=float(2 ** ctx.model.instrument.bit_depth - 1),
+            stereo_points=self._stereo_points(folder, arrays))
         if verts is not None:
             surface.write_scalar_ply(folder / MESH_REFINED, verts, scalars=scalars, faces=np.asarray(mesh.faces))
             facts["file"] = MESH_REFINED
         notes.append(facts["note"])
         timings["refine_s"] = time.monotonic() - started
         return facts
+
+    @staticmethod
+    def _stereo_points(folder: Path, arrays: dict, at_most: int = 20000):
+        """The dense points (evenly subsampled to ``at_most``), else the chosen model's sparse points."""
+        import numpy as np
+        import trimesh
+
+        path = folder / DENSE_POINTS
+        if not path.exists():
+            return arrays["points"]
+        points = np.asarray(trimesh.load(path, process=False).vertices, float)
+        return points[:: max(1, len(points) // at_most)]
 
     def report(self, ctx: StageContext, entry) -> list[tuple[str, str]]:
         r = entry.result

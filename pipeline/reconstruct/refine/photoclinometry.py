@@ -4,10 +4,18 @@ held-out check.
 The frames used (at most ``refine_frames``, evenly spread over the registered ones) are split: every
 fourth is held out, the others are fitted. The stereo mesh gets its own albedo and gains fitted to the
 same frames (shape fixed), and both meshes then predict the held-out frames (each frame's gain fitted in
-closed form, nothing else). The refined mesh is kept only when its held-out residual is at least
-``refine_margin`` lower than the stereo mesh's: a shape that explains frames it never saw better is a
-better shape, and the check never looks at the truth. Otherwise the stage keeps the stereo mesh and
-says so (albedo read as slope, a wrong law, poor cameras all show up there).
+closed form, nothing else). The refined mesh is kept only when
+
+* its held-out residual is at least ``refine_margin`` lower than the stereo mesh's (a shape that explains
+  frames it never saw better is a better shape), and
+* the stereo points (the dense points when there are, else the sparse ones) are not farther from it than
+  from the stereo mesh by more than ``refine_margin`` (median distance): in a fly-by the held-out frames
+  see the body under nearly the same Sun as the fitted ones, so shading alone can be explained by a
+  shape that drifts from what stereo measured (measured on the quick example at 4.5 deg phase: held-out
+  residual -53 %, shape score +41 %; this test catches it).
+
+Neither looks at the truth. Otherwise the stage keeps the stereo mesh and says so (albedo read as slope,
+a wrong law, poor cameras all show up there).
 """
 
 from __future__ import annotations
@@ -26,7 +34,7 @@ class Photoclinometry(Refiner):
     libraries = ("scipy", "numpy", "opencv-contrib-python-headless")
 
     def refine(self, verts, faces, model, frames, sun_cam, intr, cfg, body, token, say, dark_level=0.0,
-               saturation=None):
+               saturation=None, stereo_points=None):
         import time
 
         import cv2
@@ -75,9 +83,18 @@ class Photoclinometry(Refiner):
                                                        settings, rough)
             facts.update(holdout_rms_stereo=h_stereo, holdout_rms_refined=h_refined,
                          holdout_observations=[n_stereo, n_refined])
-            accepted = bool(np.isfinite(h_refined) and h_refined < (1.0 - cfg.refine_margin) * h_stereo)
+            photometric = bool(np.isfinite(h_refined) and h_refined < (1.0 - cfg.refine_margin) * h_stereo)
             verdict = (f"held-out frames: relative rms {h_refined:.4f} refined against {h_stereo:.4f} stereo "
-                       f"({100 * (1 - h_refined / h_stereo):+.1f} %; needed {100 * cfg.refine_margin:.0f} % lower)")
+                       f"({100 * (h_refined / h_stereo - 1):+.1f} %; needed {-100 * cfg.refine_margin:.0f} % or lower)")
+            points = model["points"] if stereo_points is None or len(stereo_points) == 0 else stereo_points
+            d_stereo, d_refined = _median_distance(verts, faces, points), _median_distance(refined.vertices, faces,
+                                                                                          points)
+            facts.update(stereo_points_median_m=[d_stereo, d_refined], stereo_points=int(len(points)))
+            geometric = bool(d_refined <= (1.0 + cfg.refine_margin) * d_stereo)
+            verdict += (f"; stereo points' median distance {d_refined:.3g} m to the refined mesh against "
+                        f"{d_stereo:.3g} m to the stereo mesh ({100 * (d_refined / max(d_stereo, 1e-300) - 1):+.1f} %; "
+                        f"allowed {100 * cfg.refine_margin:+.0f} %)")
+            accepted = photometric and geometric
         else:
             accepted = False
             verdict = f"only {len(names)} frames: none to hold out, so no check"
@@ -87,6 +104,15 @@ class Photoclinometry(Refiner):
         facts["seconds"], facts["cpu_s"] = time.monotonic() - started, time.process_time() - cpu
         scalars = {"albedo": refined.albedo, "displacement_m": refined.displacement_m}
         return refined.vertices, scalars, facts
+
+
+def _median_distance(verts, faces, points) -> float:
+    """Median distance [m] of points to a mesh (exact, BVH)."""
+    import numpy as np
+
+    from ...evaluate.distance import MeshDistance
+
+    return float(np.median(MeshDistance(np.asarray(verts, float), np.asarray(faces)).query(points)[0]))
 
 
 REFINERS.register(Photoclinometry)

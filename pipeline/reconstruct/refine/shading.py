@@ -180,7 +180,7 @@ class Settings:
     dark: float = 0.05
     max_views: int = 8
     levels: tuple = (2, 1, 0)
-    max_nfev: int = 40
+    max_nfev: int = 25
     loss_scale: float = 0.1
     raster: int = 400
 
