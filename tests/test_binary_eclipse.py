@@ -98,10 +98,12 @@ def secondary_fluxes(path, out, cache_dir):
     key = {s["name"]: s["key"] for s in json.loads((out / "manifest.json").read_text())["stages"]}["render"]
     entry = Cache(cache_dir).get(key)
     fluxes, pixels, primary = [], [], []
+    secondary_fluxes.index = {}  # the last run's body-number frames, by frame name
     for name in sorted(entry.item_names()):
         item = entry.item(name)
         radiance, _ = full_frame(item.file("frame.exr"), item.result, w, h)
         index = body_index_frame(item.file("frame.exr"), item.result, w, h)
+        secondary_fluxes.index[name] = index
         fluxes.append(float(radiance[index == 2].sum()))
         pixels.append(int((index == 2).sum()))
         primary.append(int((index == 1).sum()))
@@ -122,6 +124,27 @@ def check_eclipse(fluxes, pixels, primary, event):
 def test_eclipse_darkens_the_secondary_quicklook(tmp_path):
     path, event = predicted(tmp_path)
     check_eclipse(*secondary_fluxes(path, tmp_path / "out", tmp_path / "cache"), event)
+    # the reconstruction's secondary masks (truth silhouettes rasterised from the scene) cover the pixels
+    # the renderer gave the secondary
+    from pipeline.reconstruct.bodies import secondary_masks
+    from pipeline.reconstruct.frames import Intrinsics
+    from pipeline.scene.compute import build_scene
+    from pipeline.scene.shapes import read_ply
+
+    model = load_project(path).model
+    arrays = build_scene(model).arrays
+    scene_dir = tmp_path / "out" / "stages" / "scene"
+    names = sorted(secondary_fluxes.index)
+    masks = secondary_masks(arrays, read_ply(scene_dir / "truth.ply"), [read_ply(scene_dir / "truth_secondary_1.ply")],
+                            Intrinsics.from_instrument(model.instrument), names, grow_px=0)
+    for name in names:
+        rendered, mask = secondary_fluxes.index[name] == 2, masks[name]
+        iou = (rendered & mask).sum() / (rendered | mask).sum()
+        assert iou >= 0.8, (name, iou)  # a ~50 px silhouette: its edge pixels are a third of it
+        grown = secondary_masks(arrays, read_ply(scene_dir / "truth.ply"),
+                                [read_ply(scene_dir / "truth_secondary_1.ply")],
+                                Intrinsics.from_instrument(model.instrument), [name])[name]
+        assert (rendered & ~grown).sum() == 0 and not (grown & (secondary_fluxes.index[name] == 1)).sum() > 40
 
 
 @pytest.mark.slow

@@ -168,14 +168,15 @@ def prepare_frame(image: np.ndarray, mode: str, mask_body: bool) -> tuple[np.nda
 
 
 def prepare_images(frames: dict[str, Path], folder: Path, mode: str, mask_body: bool = True,
-                   crops: Path | None = None) -> dict[str, dict]:
+                   crops: Path | None = None, exclude: dict[str, np.ndarray] | None = None) -> dict[str, dict]:
     """Write the stretched 8-bit frames as ``folder/<name>.png``; returns per-frame facts.
 
     With ``mask_body`` only the body (:func:`body_mask`) is kept: stars and sky noise would otherwise
     give thousands of keypoints on a distant body's frames (measured: 21 000 per Didymos frame at
     600 km, against 300-2500 on the body itself near closest approach) that cost matching time and
     can only mislead the two-view geometry. Facts per frame: ``lit_px`` (pixels above the dark level),
-    ``mask_px`` and ``black`` (nothing received).
+    ``mask_px`` and ``black`` (nothing received). ``exclude`` (frame name -> bool mask): pixels set to 0
+    before anything else (a multiple system's secondaries, :mod:`pipeline.reconstruct.bodies`).
 
     With ``crops`` (a folder) each prepared frame is also written there cut to the box around its
     non-black pixels (:func:`pipeline.boxes.aligned_box`: margin :data:`CROP_MARGIN_PX`, at least
@@ -191,7 +192,11 @@ def prepare_images(frames: dict[str, Path], folder: Path, mode: str, mask_body: 
         crops.mkdir(parents=True, exist_ok=True)
     facts = {}
     for name, path in frames.items():
-        out, mask_px = prepare_frame(cv2.imread(str(path), cv2.IMREAD_UNCHANGED), mode, mask_body)
+        image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+        if exclude is not None and name in exclude:  # a multiple system: the secondaries set to black first
+            image = image.copy()
+            image[exclude[name]] = 0
+        out, mask_px = prepare_frame(image, mode, mask_body)
         cv2.imwrite(str(folder / f"{name}.png"), out)
         lit = int(np.count_nonzero(out > 8))
         facts[name] = {"lit_px": lit, "mask_px": mask_px, "black": lit == 0}

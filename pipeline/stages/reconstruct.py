@@ -114,7 +114,17 @@ class ReconstructStage(Stage):
                              "link or not sent): a reconstruction needs at least 2")
         images = folder / IMAGES
         crops = work / "crops" if cfg.feature_crop else None
-        facts = prepare_images(frames, images, cfg.contrast, cfg.body_mask, crops)
+        exclude = None
+        if ctx.model.secondaries:  # a multiple system: the primary reconstructed alone, the secondaries masked
+            from ..reconstruct.bodies import secondary_masks
+            from .scene import secondary_meshes, truth_mesh
+
+            say("secondaries masked (truth silhouettes)")
+            exclude = secondary_masks(scene, truth_mesh(ctx.upstream["scene"]), secondary_meshes(ctx.upstream["scene"]),
+                                      intr, list(frames))
+        facts = prepare_images(frames, images, cfg.contrast, cfg.body_mask, crops, exclude)
+        if exclude is not None:
+            masked = [int(exclude[n].sum()) for n in frames]
         timings["prepare_s"] = time.monotonic() - started
         say(f"features and matching ({len(frames)} frames)")
         mappers = [MAPPERS.get(name) for name in cfg.mappers]
@@ -147,6 +157,13 @@ class ReconstructStage(Stage):
                   "chosen": chosen.name if chosen else None, "candidates": [c.to_json() for c in candidates],
                   **counts, "keypoints_mean": float(np.mean(list(counts["keypoints"].values()))) if frames else 0.0,
                   "notes": [], "reference": result_reference}
+        if exclude is not None:
+            result["secondaries_masked"] = {"bodies": [b.name for b in ctx.model.secondaries],
+                                            "px_mean": float(np.mean(masked)), "px_max": int(max(masked)),
+                                            "frames_with_secondary": int(sum(1 for m in masked if m))}
+            result["notes"].append("multiple system: " + ", ".join(b.name for b in ctx.model.secondaries)
+                                   + f" masked out of the primary's frames (truth silhouettes grown by a few px; "
+                                   f"{result['secondaries_masked']['px_mean']:.0f} px per frame on average)")
         products = {"registered": 0, "points": 0, "dense_points": 0, "mesh_vertices": 0, "mesh_faces": 0}
         if chosen is not None:
             model, arrays = models[chosen.name]
