@@ -279,6 +279,11 @@ class EvaluateStage(Stage):
                f"Mission placement: each model's cameras against {rep.escape(r.get('placement', ''))} (a navigation-" \
                "mapper model as built from that knowledge).</p>"
         body += headline_html(r)
+        if ctx.model.secondaries:  # a multiple system: which body is scored
+            body += (f"<p>Multiple system: the scores are the primary's ({rep.escape(ctx.model.body.name)}), against "
+                     "its own truth; " + ", ".join(rep.escape(b.name) for b in ctx.model.secondaries)
+                     + " masked out of its frames by the truth silhouettes, not reconstructed (nor shadowing or "
+                       "hiding the primary in the observed-surface test).</p>")
         rejected = r.get("choice", {}).get("rejected", {})
         rows = []
         for name in rep.chosen_first(r["candidates"], r["chosen"]):

@@ -310,9 +310,11 @@ class ReconstructStage(Stage):
 
     def summary(self, entry) -> dict:
         r = entry.result
+        # a multiple system's masked secondaries (only then: one-body summaries keep their keys)
+        extra = {"secondaries_masked": r["secondaries_masked"]} if r.get("secondaries_masked") else {}
         if r.get("camera"):  # only with an [optics] distortion (or intrinsics = 'estimate')
-            return {**{k: r.get(k) for k in SUMMARY_KEYS}, "camera": r["camera"]}
-        return {k: r.get(k) for k in SUMMARY_KEYS}
+            return {**{k: r.get(k) for k in SUMMARY_KEYS}, "camera": r["camera"], **extra}
+        return {**{k: r.get(k) for k in SUMMARY_KEYS}, **extra}
 
 
 SUMMARY_KEYS = ("chosen", "frames", "received", "registered", "points", "dense_points", "mesh_vertices", "mesh_faces",

@@ -194,6 +194,11 @@ class RenderStage(Stage):
                 ["device", r.get("device", "")]]
         if r.get("note"):
             rows.append(["note", r["note"]])
+        if ctx.model.secondaries:
+            rows.append(["multiple system", f"{ctx.model.body.name} + " + ", ".join(b.name for b in ctx.model.secondaries)
+                         + ": every body with its own surface, mutual shadows and occultations, body numbers in the "
+                           "object-index channel; render window over the whole system, no sub-pixel zoom (cost "
+                           "against the primary alone: benchmarks/bench_binary.py, docs/render.md)"])
         check = r.get("noise_check")
         if check:
             last = check["points"][-1]
