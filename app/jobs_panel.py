@@ -172,6 +172,95 @@ class RunController(QObject):
         self._send(self.run_finished, status, error, results)
 
 
+class RunStatus:
+    """What the window says about its runs: a small state machine (no Qt).
+
+    States: ``idle`` (no project), ``stale`` (stages to run), ``done`` (up to date, or the last run
+    finished), ``running``, ``cancelling`` (cancel requested, the run not yet stopped), ``failed``.
+    The stage-state refreshes that edits and finished items cause (``refreshed``) never take a running or
+    cancelling run back to ``stale``: while a run goes on, the line says what it is doing.
+
+    Transitions (anything else raises ``ValueError``, so a wrong sequence is loud in the tests)::
+
+        idle/stale/done/failed --refreshed(stale?)--> stale | done   (failed stays failed until an edit)
+        idle/stale/done/failed --start--> running
+        running --cancel--> cancelling
+        running/cancelling --finished(ok)--> done                 (then refreshed: stale if edited meanwhile)
+        running/cancelling --finished(cancelled)--> stale
+        running/cancelling --finished(failed)--> failed
+    """
+
+    STATES = ("idle", "stale", "running", "cancelling", "done", "failed")
+
+    def __init__(self):
+        self.state = "idle"
+        self.stale: list[str] = []
+        self.current = ""  # running: the stage at work and its items
+        self.note = ""  # the last run's outcome ('cancelled', the error)
+
+    def _need(self, *allowed: str, event: str) -> None:
+        if self.state not in allowed:
+            raise ValueError(f"run status: '{event}' is not allowed in state '{self.state}'")
+
+    def refreshed(self, stale: list[str] | None, edited: bool = False) -> str:
+        """New stage states (``None``: no project). A running or cancelling run keeps its state."""
+        self.stale = list(stale or [])
+        if self.state in ("running", "cancelling"):
+            return self.state
+        if stale is None:
+            self.state, self.note = "idle", ""
+        elif self.state == "failed" and not edited:
+            pass  # the failure stays on screen until the next edit or run
+        else:
+            self.state = "stale" if self.stale else "done"
+            if edited:
+                self.note = ""
+        return self.state
+
+    def start(self) -> str:
+        """A run was started."""
+        self._need("idle", "stale", "done", "failed", event="start")
+        self.state, self.current, self.note = "running", "", ""
+        return self.state
+
+    def progress(self, stage: str, items: str) -> None:
+        """A stage of the running run reported progress."""
+        if self.state in ("running", "cancelling"):
+            self.current = f"{stage} {items}".strip()
+
+    def cancel(self) -> str:
+        """Cancel was requested."""
+        self._need("running", "cancelling", event="cancel")
+        self.state = "cancelling"
+        return self.state
+
+    def finished(self, status: str, error: str = "") -> str:
+        """The run ended with ``status`` 'ok', 'cancelled' or 'failed'."""
+        self._need("running", "cancelling", event=f"finished({status})")
+        self.current = ""
+        if status == "failed":
+            self.state, self.note = "failed", error
+        elif status == "cancelled":
+            self.state, self.note = "stale", "cancelled"
+        else:  # the window's refresh of the stage states that follows says whether an edit made it stale
+            self.state, self.note = "done", ""
+        return self.state
+
+    def text(self) -> str:
+        """The status line's first part."""
+        if self.state == "idle":
+            return "no project"
+        if self.state == "running":
+            return "running" + (f": {self.current}" if self.current else "...")
+        if self.state == "cancelling":
+            return "cancelling" + (f" ({self.current})" if self.current else "...")
+        if self.state == "failed":
+            return "failed" + (f": {self.note}" if self.note else "")
+        if self.state == "stale":
+            return ("cancelled; " if self.note == "cancelled" else "") + "stale: " + ", ".join(self.stale)
+        return "up to date"
+
+
 def _snapshot(task) -> dict:
     return {"name": task.name, "total": task.total, "done": task.done, "cached": task.cached, "failed": task.failed,
             "status": task.status, "message": task.message, "fraction": task.fraction, "eta_s": task.eta_s}
@@ -189,6 +278,9 @@ class JobsPanel(QWidget):
     """Per-stage progress rows, Run/Cancel/Retry buttons, worker count and the run log."""
 
     COLUMNS = ("run", "stage", "status", "progress", "items", "ETA", "message")
+    VISIBLE_ROWS = 6  # the six stages of the default graph
+
+    status_changed = Signal()
 
     def __init__(self, parent=None):
         super().__init__(parent)
@@ -215,12 +307,19 @@ class JobsPanel(QWidget):
         self.table.setHorizontalHeaderLabels(self.COLUMNS)
         self.table.verticalHeader().setVisible(False)
         self.table.horizontalHeader().setStretchLastSection(True)
+        # compact rows, and the table beside the log (not above it): every stage of a run is visible at the
+        # default window size without scrolling (it showed two rows)
+        self.table.verticalHeader().setDefaultSectionSize(self.fontMetrics().height() + 6)
+        self.table.setMinimumHeight(self.rows_height(self.VISIBLE_ROWS))
         self.log = QPlainTextEdit()
         self.log.setReadOnly(True)
         self.log.setMaximumBlockCount(5000)
-        split = QSplitter(Qt.Vertical)
+        split = QSplitter(Qt.Horizontal)
         split.addWidget(self.table)
         split.addWidget(self.log)
+        split.setStretchFactor(0, 3)
+        split.setStretchFactor(1, 2)
+        self.split = split
         layout = QVBoxLayout(self)
         layout.setContentsMargins(2, 2, 2, 2)
         layout.addLayout(top)
@@ -230,21 +329,50 @@ class JobsPanel(QWidget):
         self.controller.task_event.connect(self.on_task, Qt.QueuedConnection)
         self.controller.log_line.connect(self.log.appendPlainText, Qt.QueuedConnection)
         self.controller.run_finished.connect(self._on_finished, Qt.QueuedConnection)
-        self.cancel_button.clicked.connect(self.controller.cancel)
+        self.cancel_button.clicked.connect(self.cancel)
         self.last_status = ""
+        self.status = RunStatus()
+
+    def rows_height(self, rows: int) -> int:
+        """Pixel height of the table showing ``rows`` rows, its header and frame, without a scroll bar."""
+        return (rows * self.table.verticalHeader().defaultSectionSize() + self.table.horizontalHeader().sizeHint().height()
+                + 2 * self.table.frameWidth() + 2)
+
+    def cancel(self) -> None:
+        """Request cancellation of the running run (the status says 'cancelling' until it has stopped)."""
+        if self.controller.running and self.status.state == "running":
+            self.status.cancel()
+            self.state.setText("cancelling...")
+            self.status_changed.emit()
+        self.controller.cancel()
+
+    def show_plan(self, states: dict) -> None:
+        """Between runs: one row per stage of the parameters on screen (stale, or cached)."""
+        if self.controller.running:
+            return
+        self.table.setRowCount(0)
+        self._rows.clear()
+        for name, state in states.items():
+            self.on_task("", "plan", {"name": name, "total": 0, "done": 0, "cached": 0, "failed": 0,
+                                      "status": "stale" if state.stale else "cached", "message": state.error or "",
+                                      "fraction": 0.0 if state.stale else 1.0, "eta_s": None})
 
     def begin(self, launch) -> bool:
         """Clear the rows and start a run: ``launch(controller, jobs)`` calls one of the controller's starts."""
         self.controller.scheduler = self.scheduler.text().strip()
+        if self.status.state in ("running", "cancelling"):  # the last run's end not yet delivered
+            return False
         if not launch(self.controller, self.workers.value()):
             return False
         self.table.setRowCount(0)
         self._rows.clear()
         self.last_status = "running"
+        self.status.start()
         self.state.setText("running...")
         self.run_button.setEnabled(False)
         self.retry_button.setEnabled(False)
         self.cancel_button.setEnabled(True)
+        self.status_changed.emit()
         return True
 
     def on_task(self, label: str, event: str, task: dict) -> None:
@@ -260,6 +388,11 @@ class JobsPanel(QWidget):
         row = self._rows[key]
         items = f"{task['done']}/{task['total']}" + (f" ({task['cached']} cached)" if task["cached"] else "") + (
             f", {task['failed']} failed" if task["failed"] else "")
+        if event == "plan":
+            items = ""
+        elif task["status"] == "running":
+            self.status.progress(task["name"], f"{task['done']}/{task['total']}")
+            self.status_changed.emit()
         for col, text in ((0, label), (1, task["name"]), (2, task["status"]), (4, items),
                           (5, format_eta(task["eta_s"]) if task["status"] == "running" else ""),
                           (6, task["message"])):
@@ -268,6 +401,7 @@ class JobsPanel(QWidget):
 
     def _on_finished(self, status: str, error: str, _results) -> None:
         self.last_status = status
+        self.status.finished(status, error)
         extra = ""
         if status == "cancelled" and self.controller.cancel_requested_at:
             extra = f" ({time.monotonic() - self.controller.cancel_requested_at:.2f} s after cancel)"
@@ -276,3 +410,4 @@ class JobsPanel(QWidget):
         self.run_button.setEnabled(True)
         self.cancel_button.setEnabled(False)
         self.retry_button.setEnabled(status in ("failed", "cancelled"))
+        self.status_changed.emit()

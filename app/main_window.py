@@ -110,8 +110,9 @@ class MainWindow(FileActions, QMainWindow):
             self.addDockWidget(area, dock)
             setattr(self, f"{name}_dock", dock)
         self.resizeDocks([self.params_dock], [360], Qt.Horizontal)
-        self.resizeDocks([self.jobs_dock], [200], Qt.Vertical)
+        self.resizeDocks([self.jobs_dock], [self.jobs.rows_height(JobsPanel.VISIBLE_ROWS) + 48], Qt.Vertical)
         self.stale_label = QLabel("")
+        self.jobs.status_changed.connect(self.show_status)
         self.statusBar().addPermanentWidget(self.stale_label, 1)
         self.scene_ready.connect(self._on_scene_ready, Qt.QueuedConnection)
         self._frame_timer = QTimer(self, singleShot=True, interval=0)
@@ -154,7 +155,7 @@ class MainWindow(FileActions, QMainWindow):
         run = bar.addMenu("&Run")
         self._action(run, "&Run stale stages", self.run, QKeySequence("F5"))
         self._action(run, "Run the whole &study", self.run_study, QKeySequence("Shift+F5"))
-        self._action(run, "&Cancel", self.jobs.controller.cancel, QKeySequence("Esc"))
+        self._action(run, "&Cancel", self.jobs.cancel, QKeySequence("Esc"))
         view = bar.addMenu("&View")
         view.addAction(self.params_dock.toggleViewAction())
         view.addAction(self.jobs_dock.toggleViewAction())
@@ -260,26 +261,38 @@ class MainWindow(FileActions, QMainWindow):
 
     def _project_changed(self, reset_frame: bool = False) -> None:
         self.update_title()
-        self.refresh_states()
+        self.refresh_states(edited=True)
         self._reset_frame = reset_frame
         self._scene_timer.start()
 
     # --- staleness ----------------------------------------------------------------------------
-    def refresh_states(self) -> None:
-        """Recompute the stage keys; the status line lists stale stages and those the last edit changed."""
+    def refresh_states(self, edited: bool = False) -> None:
+        """Recompute the stage keys; the status line says what runs or lists stale stages and those the
+        last edit changed (:class:`app.jobs_panel.RunStatus`: never 'stale' while a run is going)."""
         if self.document is None:
+            self.jobs.status.refreshed(None)
+            self.show_status()
             return
         before = self.states
         self.states = stage_states(self.document.project, self.graph, self.cache)
         if before is not None:
             self.changed = changed_stages(before, self.states)
-        marks = [f"{n} {'✗' if s.stale else '✓'}" for n, s in self.states.items()]
-        stale = [n for n, s in self.states.items() if s.stale]
-        text = ("up to date" if not stale else "stale: " + ", ".join(stale)) + "   [" + "  ".join(marks) + "]"
-        if self.changed:
-            text += "   last edit changed: " + ", ".join(self.changed)
-        self.stale_label.setText(text)
+        self.jobs.status.refreshed([n for n, s in self.states.items() if s.stale], edited=edited)
+        if edited or not self.jobs.last_status:  # after a run its rows stay until the next edit
+            self.jobs.show_plan(self.states)
+        self.show_status()
         self.refresh_results()
+
+    def show_status(self) -> None:
+        """The status line: the run state, a ✓/✗ per stage, and the stages the last edit changed."""
+        text = self.jobs.status.text()
+        if not self.jobs.last_status:  # no run yet in this window: the panel says what a run would do
+            self.jobs.state.setText(self.jobs.status.state)
+        if self.states is not None and self.document is not None:
+            text += "   [" + "  ".join(f"{n} {'✗' if s.stale else '✓'}" for n, s in self.states.items()) + "]"
+            if self.changed:
+                text += "   last edit changed: " + ", ".join(self.changed)
+        self.stale_label.setText(text)
 
     def stale_stages(self) -> list[str]:
         """Names of the stages that must run for the parameters on screen."""

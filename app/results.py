@@ -88,36 +88,11 @@ def difference(cache, states: dict, k: int, setting: tuple[str, float | None] | 
 
     ``setting`` None: the frame as received (the stage's ``decoded.png``); otherwise that codec setting
     is applied to the composed frame here (as the stage measured it). Returns ``(diff, label)`` or None.
+    See :mod:`app.compression_results`, which also gives the original and decoded pixels.
     """
-    comp, compose = states.get("compress"), states.get("compose")
-    if comp is None or comp.entry is None or compose is None or compose.entry is None:
-        return None
-    sent_entry = item_entry(cache, comp.entry, frame_item(k))
-    ref_entry = item_entry(cache, compose.entry, frame_item(k))
-    if sent_entry is None or ref_entry is None:
-        return None
-    from pipeline.stages.compose import SCIENCE
-    from pipeline.stages.compress import DECODED
+    from .compression_results import difference as _difference
 
-    reference = read_png(ref_entry.file(SCIENCE))
-    if reference is None:
-        return None
-    window = sent_entry.result.get("crop")
-    x0, y0, x1, y1 = window or (0, 0, reference.shape[1], reference.shape[0])
-    if setting is None:
-        received = read_png(sent_entry.file(DECODED))
-        if received is None:
-            return None
-        result = comp.entry.result
-        diff = received.astype(np.int64) - reference.astype(np.int64)
-        return diff[y0:y1, x0:x1], f"{result['codec']} @ {result['level']} (received)"
-    from pipeline.compress.codecs import get_codec
-
-    codec_name, level = setting
-    sent = np.ascontiguousarray(reference[y0:y1, x0:x1])
-    codec = get_codec(codec_name)
-    decoded = codec.decode(codec.encode(sent, level), sent.shape, sent.dtype)
-    return decoded.astype(np.int64) - sent.astype(np.int64), f"{codec_name} @ {level}"
+    return _difference(cache, states, k, setting)
 
 
 def per_frame_metrics(cache, entry) -> list[dict]:

@@ -116,10 +116,14 @@ def test_cancel_a_running_render(qtbot, quick_copy, monkeypatch, tmp_path):
 
     qtbot.waitUntil(render_running, timeout=120000)
     time.sleep(1.0)  # the Blender workers are busy
+    win.refresh_states()  # as an edit or a finished item would: the status line keeps saying what runs
+    assert win.stale_label.text().startswith("running"), win.stale_label.text()
     win.jobs.cancel_button.click()
+    assert win.jobs.status.state in ("cancelling", "stale")  # 'stale' once the run has already stopped
     status = _wait_run(win, qtbot, 60)  # a hang guard, not a speed check
     assert status == "cancelled", status
     assert "cancelled" in win.jobs.state.text() and win.jobs.retry_button.isEnabled()
     assert "render" in win.stale_stages()
+    assert win.stale_label.text().startswith("cancelled; stale:"), win.stale_label.text()
     save_shot(win.jobs, "jobs_cancelled")
     close_window(win, monkeypatch)
