@@ -34,7 +34,7 @@ from .fields import (
     quantity,
 )
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2  # 2: [[bodies]] (a binary or multiple system); [body] stays the one-body case
 
 SHAPE_RESOURCES = ("steins", "toutatis", "gaspra")
 # backend names come from their registries (a new backend is one file in its package)
@@ -108,6 +108,78 @@ class Body(Section):
         if self.shape_object is not None and not self.shape_object.strip():
             raise ValueError("body.shape_object = '': expected the name of a mesh object in the .blend file")
         return self
+
+
+class SatelliteOrbit(Section):
+    """Keplerian orbit of a secondary about the primary's centre (two-body, the primary's reflex neglected).
+
+    ``frame = 'primary_equator'``: the elements refer to the primary's equator (inertial: its pole
+    ``pole_ra``/``pole_dec``), x axis towards the ascending node of that equator on the ICRF equator
+    (the IAU convention for satellite orbits); ``'icrf'``: to the ICRF equator and equinox.
+    """
+
+    frame: Literal["primary_equator", "icrf"] = Field(
+        "primary_equator", title="Reference frame",
+        description="'primary_equator': the primary's equator and its node on the ICRF equator; 'icrf'.")
+    a: quantity("length", gt=0.0, sane=(1.0, 1e10, "a satellite orbit from 1 m to 10 million km")) = Field(
+        ..., title="Semi-major axis", description="Semi-major axis about the primary's centre [m].")
+    e: number(ge=0, lt=1) = Field(0.0, title="Eccentricity", description="Eccentricity (bound orbits only).")
+    i: Inclination = Field("0 deg", title="Inclination", description="Inclination to the frame's equator [rad].")
+    Omega: Angle = Field("0 deg", title="Ascending node", description="Longitude of the ascending node [rad].")
+    omega: Angle = Field("0 deg", title="Argument of periapsis", description="Argument of periapsis [rad].")
+    M: Angle = Field("0 deg", title="Mean anomaly at epoch", description="Mean anomaly at the epoch [rad].")
+    epoch: Optional[EpochField] = Field(
+        None, title="Epoch", description="Epoch of the elements; default: the scene's t = 0 (encounter date or "
+                                         "scene.epoch).")
+    period: Optional[Duration] = Field(
+        None, title="Orbital period", description="Orbital period [s]; default: from gm (Kepler's third law).")
+    gm: Optional[quantity("gm", gt=0)] = Field(
+        None, title="GM of the system", description="G (M1 + M2) [m^3/s^2] when no period is given.")
+
+    @model_validator(mode="after")
+    def _period_or_gm(self) -> "SatelliteOrbit":
+        if self.period is None and self.gm is None:
+            raise ValueError("bodies.orbit: give period or gm (the period follows from Kepler's third law)")
+        if self.period is not None and self.gm is not None:
+            raise ValueError("bodies.orbit: give period or gm, not both (one follows from the other)")
+        return self
+
+
+class BodyEntry(Body):
+    """One body of a multiple system (``[[bodies]]``): the [body] fields plus role, orbit and rotation.
+
+    The primary (``role = 'primary'``, or the ``[body]`` table) is the body the fly-by, the camera and the
+    reconstruction refer to; each secondary has an orbit about it (``[bodies.orbit]``,
+    :class:`SatelliteOrbit`) and a synchronous or its own rotation.
+    """
+
+    # a secondary's name labels its products (scene facts, report rows), so it is in the keys: not cosmetic
+    name: str = Field("body", title="Name", description="Label of the body (a secondary's is in its products).")
+
+    role: Literal["primary", "secondary"] = Field(
+        "secondary", title="Role", description="'primary': the body the fly-by and the camera refer to (one); "
+                                               "'secondary': orbits the primary.")
+    orbit: Optional[SatelliteOrbit] = Field(
+        None, title="Orbit about the primary", description="Keplerian orbit of a secondary about the primary.")
+    synchronous: bool = Field(
+        True, title="Synchronous rotation", description="Secondary: body +x axis towards the primary, +z along "
+        "the orbit normal (tidally locked); false: its own pole, W0 and rotation_period.")
+
+    @model_validator(mode="after")
+    def _role_orbit(self) -> "BodyEntry":
+        if self.role == "secondary" and self.orbit is None:
+            raise ValueError(f"bodies ({self.name!r}): a secondary needs an [bodies.orbit] table")
+        if self.role == "primary" and self.orbit is not None:
+            raise ValueError(f"bodies ({self.name!r}): the primary has no orbit table (its orbit is [orbit])")
+        return self
+
+    def as_body(self) -> Body:
+        """The plain :class:`Body` of this entry (role, orbit and synchronous dropped)."""
+        data = {k: getattr(self, k) for k in Body.model_fields}
+        return Body.model_validate(data)
+
+
+BODY_ENTRY_ONLY = tuple(n for n in BodyEntry.model_fields if n not in Body.model_fields)
 
 
 class Orbit(Section):
@@ -318,6 +390,9 @@ class Pointing(Section):
     random_sigma: quantity("angle", ge=0) = Field("0 arcsec", description="Per-frame random error, sigma per axis [rad].")
     jitter_rate: quantity("angular_rate", ge=0) = Field("0 arcsec/s", description="Jitter rate during the exposure [rad/s].")
     seed: integer(ge=0) = 0
+    target: Literal["primary", "barycentre"] = Field(
+        "primary", title="Pointing target", description="Nominal boresight on the primary's centre or on the "
+        "system's barycentre (a multiple system, fly-by scenes).")
 
 
 class Instrument(Section):
@@ -392,6 +467,39 @@ class Sensor(Section):
         if self.psf == "kernel" and not self.psf_kernel_file:
             raise ValueError("sensor.psf_kernel_file: required when sensor.psf = 'kernel'")
         return self
+
+
+class Jet(Section):
+    """A cone of extra dust density from a surface source, fixed on the rotating nucleus."""
+
+    latitude: Latitude = Field("0 deg", title="Latitude", description="Planetocentric latitude of the source [rad].")
+    longitude: Angle = Field("0 deg", title="Longitude", description="East longitude of the source [rad].")
+    opening_angle: quantity("angle", gt=0.0, le=math.pi) = Field(
+        "30 deg", title="Opening angle", description="Full apex angle of the cone [rad].")
+    strength: number(gt=0, le=1e3) = Field(
+        0.2, title="Strength", description="Dust production in the cone relative to the isotropic coma's.")
+
+
+class Coma(Section):
+    """Dust coma and jets added to the rendered radiance (pipeline/render/coma.py, docs/render.md).
+
+    The coma is optically thin, steady state (density ~ 1/r^2, brightness ~ 1/rho), set by Afrho
+    (A'Hearn et al. 1984, AJ 89, 579) at the scene's heliocentric distance; the nucleus shadows it and is
+    dimmed by it.
+    """
+
+    enabled: bool = Field(False, title="Coma", description="Add a dust coma (and jets) in the compose stage.")
+    afrho: quantity("length", gt=0.0, sane=(1e-4, 1e4, "Afrho from 0.1 mm to 10 km (active comets: 0.1 - 100 m)")) = Field(
+        "10 m", title="Afρ", description="A(0 deg)f rho [m] at the observation's heliocentric distance (A'Hearn 1984).")
+    dust_albedo: number(gt=0, le=1) = Field(
+        0.04, title="Dust albedo", description="Geometric albedo p of the grains (A = 4p): sets the optical depth.")
+    phase_function: Literal["none", "henyey_greenstein"] = Field(
+        "none", title="Phase function", description="Dust phase function, normalised to 0 deg phase.")
+    hg_g: number(ge=-0.99, le=0.99) = Field(
+        0.5, title="HG asymmetry g", description="Henyey-Greenstein asymmetry (> 0: forward scattering).")
+    jets: list[Jet] = Field(default_factory=list, title="Jets", description="Jets rotating with the nucleus.")
+    jet_samples: integer(ge=8, le=4096) = Field(
+        128, title="Jet samples", description="Ray-march samples per pixel through the jets.")
 
 
 class RateDistortion(Section):
@@ -489,7 +597,64 @@ class Reconstruction(Section):
     poisson_depth: Optional[integer(ge=5, le=14)] = Field(
         None, description="Octree depth of the Poisson reconstruction; default: cells of about two point spacings.")
     mesh_max_faces: integer(ge=1000, le=50_000_000) = Field(200_000, description="Mesh decimated (QEM) above this.")
+    intrinsics: Literal["known", "estimate"] = Field(
+        "known", title="Camera intrinsics", description="'known': the camera (and the [optics] distortion, as "
+        "COLMAP's OPENCV/FULL_OPENCV camera) is given and fixed; 'estimate': the distortion coefficients are "
+        "refined by bundle adjustment from zero.")
     seed: integer(ge=0) = 0
+
+
+class Optics(Section):
+    """Camera optics applied to the rendered radiance in the compose stage (pipeline/render/optics.py).
+
+    Off by default: with ``enabled = false`` the compose products and cache keys are those of a project
+    without the section. Distortion is COLMAP's OPENCV model (FULL_OPENCV with k3), on normalised pinhole
+    coordinates x = (u - cx) / f.
+    """
+
+    enabled: bool = Field(False, title="Camera optics", description="Apply the optics below to every frame.")
+    k1: number(ge=-100, le=100) = Field(0.0, title="Radial k1", description="Brown-Conrady radial coefficient of r^2 "
+                                    "(negative: barrel).")
+    k2: number(ge=-1e4, le=1e4) = Field(0.0, title="Radial k2", description="Radial coefficient of r^4.")
+    k3: number(ge=-1e6, le=1e6) = Field(0.0, title="Radial k3", description="Radial coefficient of r^6 (non-zero: "
+                                        "the reconstruction uses COLMAP's FULL_OPENCV camera).")
+    p1: number(ge=-0.1, le=0.1) = Field(0.0, title="Tangential p1", description="Decentring coefficient p1.")
+    p2: number(ge=-0.1, le=0.1) = Field(0.0, title="Tangential p2", description="Decentring coefficient p2.")
+    vignetting: Literal["none", "cos4", "profile"] = Field(
+        "none", title="Vignetting", description="'cos4': the cos^4 law of the field angle; 'profile': the table "
+        "vignetting_profile.")
+    vignetting_profile: list[tuple[Angle, number(ge=0, le=1)]] = Field(
+        default_factory=list, title="Vignetting profile", description="Measured relative illumination: "
+        "[[field angle, value], ...] in increasing angle (linear between rows, held beyond).")
+    psf_centre_sigma: quantity("pixels", ge=0, le=50) = Field(
+        "0 px", title="Field PSF sigma (centre)", description="Gaussian defocus/field blur on axis [px], in "
+        "quadrature with the sensor's diffraction PSF.")
+    psf_edge_sigma: quantity("pixels", ge=0, le=50) = Field(
+        "0 px", title="Field PSF sigma (corner)", description="Gaussian field blur at the frame corner [px].")
+    psf_exponent: number(gt=0, le=8) = Field(
+        2.0, title="Field PSF radial law", description="sigma(r) = centre + (corner - centre) (r / r_corner)^n.")
+    glare: bool = Field(False, title="Veiling glare", description="Stray sunlight: a veil set by the point source "
+                        "transmittance PST(theta_sun) = glare_pst (glare_reference_angle / theta_sun)^glare_slope.")
+    glare_pst: number(ge=0, le=1) = Field(1e-6, title="Glare PST", description="Point source transmittance at the "
+                                          "reference angle (focal-plane irradiance / solar irradiance).")
+    glare_reference_angle: quantity("angle", gt=0) = Field(
+        "10 deg", title="Glare reference angle", description="Sun off-axis angle at which glare_pst holds [rad].")
+    glare_slope: number(ge=0, le=6) = Field(2.0, title="Glare slope", description="Harvey power-law slope s of "
+                                            "the PST (2-3 for polished optics).")
+    glare_exclusion_angle: quantity("angle", gt=0, le=math.pi) = Field(
+        "40 deg", title="Glare exclusion angle", description="Sun farther off axis than this: behind the baffle, "
+                                                             "no glare [rad].")
+    glare_gradient: number(ge=0, le=1) = Field(0.5, title="Glare gradient", description="Veil brighter by this "
+                                               "fraction at the frame edge nearest the Sun (dimmer opposite).")
+
+    @model_validator(mode="after")
+    def _profile_given(self) -> "Optics":
+        if self.vignetting == "profile":
+            angles = [a for a, _ in self.vignetting_profile]
+            if len(angles) < 2 or any(b <= a for a, b in zip(angles, angles[1:])):
+                raise ValueError("optics.vignetting_profile: expected at least 2 rows [angle, value] in increasing "
+                                 "angle when vignetting = 'profile'")
+        return self
 
 
 NAVIGATION_MAPPERS = ("navigation", "known_poses")
@@ -560,6 +725,9 @@ class ProjectModel(Section):
     schema_version: int
     project: ProjectInfo = ProjectInfo()
     body: Body
+    bodies: list[BodyEntry] = Field(
+        default_factory=list, title="Bodies",
+        description="A multiple system: [[bodies]] tables, one primary (or [body] as the primary) and secondaries.")
     scene: Scene = Scene()
     orbit: Optional[Orbit] = None
     encounter: Optional[Encounter] = None
@@ -569,13 +737,61 @@ class ProjectModel(Section):
     render: Render = Render()
     stars: Stars = Stars()
     sensor: Sensor = Sensor()
+    coma: Coma = Coma()
     compression: Compression = Compression()
     reconstruction: Reconstruction = Reconstruction()
     navigation: Navigation = Navigation()
+    optics: Optics = Optics()
     evaluation: Evaluation = Evaluation()
     output: Output = Output()
     study: Study = Study()
 
+
+    @model_validator(mode="before")
+    @classmethod
+    def _primary_from_bodies(cls, data: Any) -> Any:
+        # [[bodies]] names the primary (role = 'primary') unless a [body] table is the primary; the model's
+        # 'body' is always the primary as a plain Body, so every reader of model.body sees the one it knew
+        if not isinstance(data, dict) or not isinstance(data.get("bodies"), list):
+            return data
+        entries = data["bodies"]
+        if not all(isinstance(e, dict) for e in entries):
+            return data  # pydantic names the bad entry
+        primaries = [k for k, e in enumerate(entries) if e.get("role") == "primary"]
+        if "body" in data:
+            if primaries:
+                raise ValueError("bodies: a primary in [[bodies]] and a [body] table: give the primary once "
+                                 "([body], or role = 'primary' in [[bodies]])")
+            return data
+        if len(primaries) != 1:
+            raise ValueError(f"bodies: expected exactly one entry with role = 'primary', found {len(primaries)}")
+        primary = {k: v for k, v in entries[primaries[0]].items() if k not in BODY_ENTRY_ONLY}
+        return {**data, "body": primary}
+
+    @property
+    def secondaries(self) -> list[BodyEntry]:
+        """The secondaries of a multiple system, in file order (empty for one body)."""
+        return [b for b in self.bodies if b.role == "secondary"]
+
+    @property
+    def all_bodies(self) -> list[Body]:
+        """The primary (:attr:`body`) then the secondaries."""
+        return [self.body, *self.secondaries]
+
+    @model_validator(mode="after")
+    def _bodies_consistent(self) -> "ProjectModel":
+        names = [b.name for b in self.all_bodies]
+        if len(set(names)) != len(names):
+            raise ValueError("bodies: names must differ (" + ", ".join(names) + ")")
+        for b in self.secondaries:
+            if b.orbit.a * (1.0 - b.orbit.e) <= 0.5 * (self.body.diameter + b.diameter):
+                raise ValueError(f"bodies ({b.name!r}): periapsis {b.orbit.a * (1 - b.orbit.e):g} m is within the "
+                                 "sum of the radii: the bodies would touch")
+            if b.shape == "file" and b.shape_file and b.shape_file.lower().endswith(".blend"):
+                raise ValueError(f"bodies ({b.name!r}): a .blend shape file is read for the primary only")
+        if self.pointing.target == "barycentre" and self.scene.kind != "flyby":
+            raise ValueError("pointing.target = 'barycentre': only for fly-by scenes (scene.kind = 'flyby')")
+        return self
 
     @model_validator(mode="after")
     def _approach_outside_body(self) -> "ProjectModel":
@@ -622,6 +838,14 @@ class ProjectModel(Section):
         return self
 
     @model_validator(mode="after")
+    def _optics_distortion_invertible(self) -> "ProjectModel":
+        if self.optics.enabled:  # a folding distortion is refused here, not in a run
+            from ..render.optics import Lens, check_monotonic
+
+            check_monotonic(Lens.from_model(self))
+        return self
+
+    @model_validator(mode="after")
     def _navigation_mappers_need_knowledge(self) -> "ProjectModel":
         names = ", ".join(n for n in self.reconstruction.mappers if MAPPERS.get(n).needs_navigation)
         if not self.navigation.enabled and names:
@@ -629,4 +853,6 @@ class ProjectModel(Section):
         return self
 
 
-SECTIONS = tuple(name for name in ProjectModel.model_fields if name != "schema_version")
+# the form sections; [[bodies]] is an array of tables (one form per entry), not a section form
+ARRAY_SECTIONS = ("bodies",)
+SECTIONS = tuple(name for name in ProjectModel.model_fields if name not in ("schema_version", *ARRAY_SECTIONS))
