@@ -124,16 +124,3 @@ def artifacts_dir() -> Path:
 
 
 os.environ.setdefault("QT_QPA_PLATFORM", "offscreen" if not os.environ.get("DISPLAY") else "xcb")
-
-
-def pytest_collection_modifyitems(session, config, items):
-    """Run tests/test_gui_run.py last.
-
-    KNOWN BUG, not yet fixed (found 2026-12-22, see the session note): after a GUI run is started and
-    cancelled in this process (test_gui_run.py), every later in-process quick-look renderer
-    (moderngl, EGL) draws an empty image, so tests/test_quicklook*.py fail when they run after it (each
-    passes alone and after every other test file). The likely cause is Qt's EGL teardown of the window
-    invalidating the EGL display the quick-look contexts share. Until that is fixed, the order keeps
-    both tests meaningful; it hides nothing about either test's own result.
-    """
-    items.sort(key=lambda item: item.nodeid.startswith("tests/test_gui_run.py"))

@@ -14,15 +14,21 @@ Same camera, same truth mesh, same reflectance laws and the same radiometric uni
   Cycles' one-pixel box filter. Direct light only (no bounces) and no albedo texture: the expected
   error against Cycles is measured by ``tests/test_quicklook.py`` and ``benchmarks/bench_quicklook.py``.
 
-moderngl is imported only when a renderer is created. The EGL context stays current on the thread that
-made it (and would block Qt's GLX context there), so :class:`QuickLookService` owns it in one worker
-thread and serves requests latest-first: a new request replaces any that has not started.
+moderngl is imported only when a renderer is created. Each renderer's EGL context lives on a private
+thread of its own (:class:`_GLThread`), whatever thread calls it: under libglvnd a thread has one current
+context across GLX and EGL, so an EGL context made on a thread where VTK's GLX context is current (the
+GUI's main thread once a 3D view has drawn) is never made current and every render read back zeros (the
+"empty quick-look images after a GUI test" bug), and an EGL context left current on the GUI thread would
+block Qt's and VTK's GLX contexts there. :class:`QuickLookService` serves requests latest-first: a new
+request replaces any that has not started.
 """
 
 from __future__ import annotations
 
 import math
+import queue
 import threading
+import weakref
 from concurrent.futures import Future
 from dataclasses import dataclass
 
@@ -169,8 +175,53 @@ def _ortho_light(sun_dir: np.ndarray, radius: float) -> np.ndarray:
     return proj @ view
 
 
+class _GLThread:
+    """One private thread that runs every call of one GL context (its creation, draws and release).
+
+    A new thread has no current context of any API, so the EGL context made there is current and stays
+    so; callers on any thread (the GUI's, a stage's worker) wait for the result of their call.
+    """
+
+    def __init__(self, name: str = "quicklook-gl"):
+        self._calls: queue.SimpleQueue = queue.SimpleQueue()
+        self._thread = threading.Thread(target=self._loop, args=(self._calls,), daemon=True, name=name)
+        self._thread.start()
+        # a renderer dropped without release() still ends its thread (its context goes with the process)
+        self._finalizer = weakref.finalize(self, self._calls.put, None)
+
+    @staticmethod
+    def _loop(calls: queue.SimpleQueue) -> None:
+        while True:
+            item = calls.get()
+            if item is None:
+                return
+            func, args, kwargs, future = item
+            try:
+                future.set_result(func(*args, **kwargs))
+            except BaseException as exc:  # noqa: BLE001 (re-raised in the caller's thread)
+                future.set_exception(exc)
+            del item, func, args, kwargs, future  # hold no renderer while waiting (it may be collected)
+
+    def call(self, func, *args, **kwargs):
+        """Run ``func(*args, **kwargs)`` on the GL thread and return its result (or raise its exception)."""
+        if threading.current_thread() is self._thread:
+            return func(*args, **kwargs)
+        if not self._thread.is_alive():
+            raise RuntimeError("quick-look renderer already released")
+        future: Future = Future()
+        self._calls.put((func, args, kwargs, future))
+        return future.result()
+
+    def stop(self) -> None:
+        """End the thread (after the calls already queued)."""
+        self._finalizer()
+        if threading.current_thread() is not self._thread:
+            self._thread.join(timeout=10)
+
+
 class QuickLookRenderer:
-    """An offscreen renderer bound to the thread that creates it.
+    """An offscreen renderer; its GL context lives on a private thread (:class:`_GLThread`), so it may be
+    called from any thread, including one where another API's (GLX) context is current.
 
     Parameters
     ----------
@@ -206,8 +257,6 @@ class QuickLookRenderer:
                  max_triangles: int | None = None, lod: bool = False, facet_px: float | None = None,
                  shadow_coarsen: int = 2, cull: bool = True, shadow_texels: float = 1.5, shadow_mesh_gap: float = 0.5,
                  smooth: bool = True, cache_shadow: bool = True):
-        import moderngl
-
         from .lod import FACET_PX, lod_chain
 
         self.lod_note = ""
@@ -224,16 +273,6 @@ class QuickLookRenderer:
         self._winding = self.chain.orientation()  # +1 / -1: closed, outward normals by winding; 0: unknown
         self.cull = bool(cull) and self._winding != 0
         self.smooth = bool(smooth) and self._winding != 0  # vertex normals need to know outside from inside
-        self.ctx = moderngl.create_standalone_context(backend="egl")
-        self.gl_renderer = str(self.ctx.info.get("GL_RENDERER", "unknown"))
-        self.unit = float(np.linalg.norm(np.asarray(vertices_m, dtype=np.float64), axis=1).max())  # body's largest radius
-        self.prog = self.ctx.program(vertex_shader=_VERTEX, fragment_shader=_FRAGMENT)
-        smooth = "#version 330\n#define SMOOTH"
-        self.smooth_prog = self.ctx.program(vertex_shader=_VERTEX.replace("#version 330", smooth),
-                                            fragment_shader=_FRAGMENT.replace("#version 330", smooth))
-        self.depth_prog = self.ctx.program(vertex_shader=_DEPTH_VERTEX, fragment_shader=_DEPTH_FRAGMENT)
-        if self.cull:
-            self.ctx.front_face = "ccw" if self._winding > 0 else "cw"
         self._levels: dict[int, tuple] = {}
         self._edges: dict[int, float] = {}
         self._shadow_tex: dict[int, object] = {}
@@ -244,6 +283,27 @@ class QuickLookRenderer:
         self.triangles = len(faces)  # triangles of the last frame's main pass
         self.shadow_triangles = len(faces)  # ... and of its shadow pass
         self._fbo = None
+        self._gl = _GLThread()
+        try:
+            self._gl.call(self._make_context, vertices_m, faces)
+        except BaseException:
+            self._gl.stop()
+            raise
+
+    def _make_context(self, vertices_m, faces) -> None:
+        """The EGL context, programs and state (on the GL thread)."""
+        import moderngl
+
+        self.ctx = moderngl.create_standalone_context(backend="egl")
+        self.gl_renderer = str(self.ctx.info.get("GL_RENDERER", "unknown"))
+        self.unit = float(np.linalg.norm(np.asarray(vertices_m, dtype=np.float64), axis=1).max())  # body's largest radius
+        self.prog = self.ctx.program(vertex_shader=_VERTEX, fragment_shader=_FRAGMENT)
+        smooth = "#version 330\n#define SMOOTH"
+        self.smooth_prog = self.ctx.program(vertex_shader=_VERTEX.replace("#version 330", smooth),
+                                            fragment_shader=_FRAGMENT.replace("#version 330", smooth))
+        self.depth_prog = self.ctx.program(vertex_shader=_DEPTH_VERTEX, fragment_shader=_DEPTH_FRAGMENT)
+        if self.cull:
+            self.ctx.front_face = "ccw" if self._winding > 0 else "cw"
 
     def _buffers(self, level: int):
         """Vertex array objects (main, depth) of a level of detail, uploaded when first used."""
@@ -303,6 +363,10 @@ class QuickLookRenderer:
                model: str = "lambert", albedo: float = 1.0, roughness: float = 0.5,
                supersample: int = 2) -> tuple[np.ndarray, np.ndarray]:
         """Radiance per unit solar irradiance [sr^-1] and alpha, float32 (height, width)."""
+        return self._gl.call(self._render, frame, width, height, focal_px, cx, cy, model, albedo, roughness,
+                             supersample)
+
+    def _render(self, frame, width, height, focal_px, cx, cy, model, albedo, roughness, supersample):
         import moderngl
 
         from .lod import apparent_px
@@ -353,8 +417,11 @@ class QuickLookRenderer:
         return np.ascontiguousarray(raw[..., 0], dtype=np.float32), np.ascontiguousarray(raw[..., 1], dtype=np.float32)
 
     def release(self) -> None:
-        """Free the GL context."""
-        self.ctx.release()
+        """Free the GL context and end its thread."""
+        try:
+            self._gl.call(self.ctx.release)
+        finally:
+            self._gl.stop()
 
 
 class QuickLookService:
