@@ -498,8 +498,11 @@ class Coma(Section):
     hg_g: number(ge=-0.99, le=0.99) = Field(
         0.5, title="HG asymmetry g", description="Henyey-Greenstein asymmetry (> 0: forward scattering).")
     jets: list[Jet] = Field(default_factory=list, title="Jets", description="Jets rotating with the nucleus.")
+    jet_method: Literal["exact", "march"] = Field(
+        "exact", title="Jet integral", description="'exact': closed-form line integral through the cones; "
+                                                   "'march': numba ray-march with jet_samples points per pixel.")
     jet_samples: integer(ge=8, le=4096) = Field(
-        128, title="Jet samples", description="Ray-march samples per pixel through the jets.")
+        128, title="Jet samples", description="Ray-march samples per pixel through the jets (jet_method = 'march').")
 
 
 class RateDistortion(Section):
@@ -791,6 +794,14 @@ class ProjectModel(Section):
                 raise ValueError(f"bodies ({b.name!r}): a .blend shape file is read for the primary only")
         if self.pointing.target == "barycentre" and self.scene.kind != "flyby":
             raise ValueError("pointing.target = 'barycentre': only for fly-by scenes (scene.kind = 'flyby')")
+        return self
+
+    @model_validator(mode="after")
+    def _coma_one_body(self) -> "ProjectModel":
+        # the coma is cut, shadowed and dimmed by the primary's truth mesh only: refused, not silently wrong
+        if self.coma.enabled and self.secondaries:
+            raise ValueError("coma.enabled: the coma is modelled around one body; a multiple system "
+                             "([[bodies]] secondaries) would show coma through the secondaries")
         return self
 
     @model_validator(mode="after")
