@@ -313,7 +313,14 @@ class MainWindow(FileActions, QMainWindow):
 
             table = build_scene(project.model, project.directory)
             truth = build_truth(project.model.body, project.directory, float(table.arrays["gsd_m"].min()))
-            payload = (project, table.arrays, truth)
+            arrays = table.arrays
+            if project.model.secondaries:  # a multiple system: the other bodies' meshes ride with the arrays
+                from viewer.scene3d_bodies import MESHES
+
+                gsd = float(table.arrays["gsd_m"].min())
+                arrays = {**arrays, MESHES: [(t.vertices, t.faces) for t in
+                                             (build_truth(b, project.directory, gsd) for b in project.model.secondaries)]}
+            payload = (project, arrays, truth)
         except Exception as exc:  # shown in the preview pane, never a crash
             payload = exc
         try:

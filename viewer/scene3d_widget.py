@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from PySide6.QtWidgets import QHBoxLayout, QLabel, QPushButton, QVBoxLayout, QWidget
 
-from . import scene3d
+from . import scene3d, scene3d_bodies
 
 
 class SceneView(QWidget):
@@ -56,6 +56,10 @@ class SceneView(QWidget):
         self._radius = radius
         self._actors["body"] = p.add_mesh(scene3d.truth_mesh(vertices, faces), color="#b9aa94", smooth_shading=False,
                                           ambient=0.12, name="body", render=False)
+        for j, (v, f) in enumerate(scene3d_bodies.secondaries(arrays)):  # a multiple system's other bodies
+            self._actors[f"secondary{j}"] = p.add_mesh(scene3d.truth_mesh(*decimate(v, f, self.max_faces)),
+                                                       color=scene3d_bodies.COLOUR, smooth_shading=False,
+                                                       ambient=0.12, name=f"secondary{j}", render=False)
         import pyvista as pv
 
         p.remove_all_lights()  # lit by the Sun only: the terminator shows the illumination of the frame
@@ -99,6 +103,8 @@ class SceneView(QWidget):
             return
         a, p = self._arrays, self.plotter
         self._actors["body"].user_matrix = scene3d.body_matrix(a, k)
+        for j in range(len(scene3d_bodies.secondaries(a))):
+            self._actors[f"secondary{j}"].user_matrix = scene3d_bodies.secondary_matrix(a, k, j)
         p.add_mesh(scene3d.frusta(a, [k], self._instrument), color="#ffca28", line_width=3, name="current",
                    lighting=False, reset_camera=False, render=False)
         p.add_mesh(scene3d.sun_arrow(a, k, self._sun_length, start=1.3 * self._radius), color="#fff176", name="sun",
