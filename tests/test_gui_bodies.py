@@ -38,5 +38,10 @@ def test_3d_view_shows_the_secondary_at_its_pose(qtbot, tmp_path, monkeypatch):
         view.plotter.render()
         pixels = save_shot(view, "view_3d_binary", readme=True)
         assert pixels.std() > 5
+        # the live quick-look draws the secondary too (its body number in the renderer's index)
+        win.timeline.set_count(24, 12)
+        qtbot.waitUntil(lambda: win.preview.shown_frame == 12, timeout=30000)
+        save_shot(win.preview, "preview_binary", readme=True)
+        assert win.preview.last_image is not None and win.preview.last_image.max() > 0
     finally:
         close_window(win, monkeypatch)

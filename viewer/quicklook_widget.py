@@ -66,7 +66,15 @@ class QuickLookWidget(QWidget):
         self.close_service()
         self._scene = (arrays, model)
         # level of detail from the apparent size (pipeline/render/lod.py): facets of about FACET_PX pixels
-        self._service = QuickLookService(vertices, faces, lod=True)
+        from pipeline.render.job import model_albedo
+        from pipeline.render.quicklook import QuickLookBody
+
+        from .scene3d_bodies import secondaries
+
+        # a multiple system: the other bodies with their own surfaces (their meshes ride with the arrays)
+        others = [QuickLookBody(v, f, b.reflectance, model_albedo(b), b.roughness)
+                  for (v, f), b in zip(secondaries(arrays), model.secondaries)]
+        self._service = QuickLookService(vertices, faces, lod=True, secondaries=others)
 
     def show_frame(self, k: int) -> None:
         """Request the preview of frame ``k`` (latest request wins)."""
@@ -77,7 +85,12 @@ class QuickLookWidget(QWidget):
 
         arrays, model = self._scene
         inst, body = model.instrument, model.body
-        frame = QuickLookFrame(arrays["cam_pos_body_m"][k], arrays["R_cam_from_body"][k].T, arrays["sun_dir_body"][k])
+        from .scene3d_bodies import secondaries
+
+        poses = tuple((arrays["sec_pos_body_m"][k, j], arrays["R_body_from_sec"][k, j])
+                      for j in range(len(secondaries(arrays))))
+        frame = QuickLookFrame(arrays["cam_pos_body_m"][k], arrays["R_cam_from_body"][k].T, arrays["sun_dir_body"][k],
+                               poses)
         self.requested_frame = k
         w, h, focal = preview_optics(inst, self.max_side)
         future = self._service.submit(frame, w, h, focal, w / 2, h / 2, body.reflectance, model_albedo(body),
