@@ -188,3 +188,32 @@ def test_eclipse_events_are_on_the_shadow_axis(tmp_path):
     # totality of a 160 m moon crossing a 780 m umbra at 0.174 m/s: at most (780 - 160) / v
     v = 2 * math.pi * 1190.0 / P
     assert e["t_end_s"] - e["t_start_s"] <= (780.0 - 160.0) / v * 1.001
+
+
+def test_render_specs_cover_every_body_and_never_zoom(tmp_path):
+    """The render window holds both projected bodies; a system is not zoomed even when far (sub-pixel)."""
+    import trimesh
+
+    from pipeline.render.job import frame_specs, projected_box
+
+    model = load_two(tmp_path, changes={"sampling.frames": 5, "sampling.duration": "4000 s"}).model
+    a = build_scene(model).arrays
+    sphere = trimesh.creation.icosphere(2)
+    primary = np.asarray(sphere.vertices) * 390.0
+    moon = np.asarray(sphere.vertices) * 80.0
+    specs = frame_specs(model, a, primary, 4, [moon])
+    inst = model.instrument
+    f = inst.focal_length / inst.pixel_pitch
+    assert a["apparent_diameter_px"].min() < 4.0  # the far frames would be zoomed for one body
+    for k, spec in enumerate(specs):
+        assert not spec.get("zoom") and len(spec["secondaries"]) == 1
+        box = spec["crop"]
+        moon_now = moon @ a["R_body_from_sec"][k, 0].T + a["sec_pos_body_m"][k, 0]
+        for pts in (primary, moon_now):
+            u0, v0, u1, v1 = projected_box(pts, a["cam_pos_body_m"][k], a["R_cam_from_body"][k], f,
+                                           inst.width / 2, inst.height / 2)
+            if box is not None and not (u1 < 0 or v1 < 0 or u0 > inst.width or v0 > inst.height):
+                assert box[0] <= max(u0, 0) and box[1] <= max(v0, 0) and box[2] >= min(u1, inst.width) \
+                    and box[3] >= min(v1, inst.height), (k, box)
+    one = frame_specs(model, a, primary, 4)  # the same frames as one body: zoomed where sub-pixel
+    assert any(s.get("zoom") for s in one)

@@ -164,7 +164,18 @@ class RenderStage(Stage):
             d_sun = float(np.linalg.norm(arrays["body_r_m"][arrays["t_s"].size // 2]))
             check = measure(prep, arrays, ctx.model.instrument, planned_exposure(ctx.model, d_sun),
                             ctx.model.render.noise_fraction, folder, ctx.token)
+        system = {}
+        if ctx.model.secondaries:  # a multiple system is never zoomed: say how many frames are sub-pixel
+            import numpy as np
+
+            from ..render.job import SUBPIXEL_PX
+
+            diameters = frame_arrays(ctx.upstream["scene"])["apparent_diameter_px"]
+            system = {"multiple_system": {
+                "bodies": [ctx.model.body.name] + [b.name for b in ctx.model.secondaries],
+                "subpixel_frames": int(np.sum(diameters < SUBPIXEL_PX))}}
         return {
+            **system,
             "noise_check": check,
             "frames": len(items), "samples": prep.samples, "samples_why": prep.samples_why,
             "empty_frames": sum(1 for e in items.values() if e.result.get("empty")),
@@ -194,6 +205,13 @@ class RenderStage(Stage):
                 ["device", r.get("device", "")]]
         if r.get("note"):
             rows.append(["note", r["note"]])
+        small = r.get("multiple_system", {}).get("subpixel_frames", 0)
+        if small:
+            from ..render.job import SUBPIXEL_PX
+
+            rows.append(["warning", f"{small} frames with the primary below {SUBPIXEL_PX:g} px across: a multiple system is not "
+                         "zoomed, so their flux is sampled by the pixel box filter at the samples above (noisier "
+                         "than the one-body sub-pixel path)"])
         if ctx.model.secondaries:
             rows.append(["multiple system", f"{ctx.model.body.name} + " + ", ".join(b.name for b in ctx.model.secondaries)
                          + ": every body with its own surface, mutual shadows and occultations, body numbers in the "
