@@ -106,3 +106,13 @@ def test_every_optics_field_enters_the_compose_key_when_on(quick_copy):
     base = keys(on)["compose"]
     for name, value in CHANGED.items():
         assert keys(on.with_changes({f"optics.{name}": value}))["compose"] != base, name
+
+
+def test_the_optics_models_version_enters_the_key_only_when_on(quick_copy, monkeypatch):
+    from pipeline.render import optics
+
+    project = load_project(quick_copy)
+    on = project.with_changes({"optics.enabled": True})
+    before_on, before_off = keys(on)["compose"], keys(project)["compose"]
+    monkeypatch.setattr(optics, "OPTICS_VERSION", optics.OPTICS_VERSION + 1)
+    assert keys(on)["compose"] != before_on and keys(project)["compose"] == before_off

@@ -54,6 +54,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+OPTICS_VERSION = 2  # in the compose key when [optics] is on; bump when these models' output changes (2: flux kept)
 PSF_LEVELS = 6  # Gaussian blurs mixed for the field PSF (weights linear in variance: exact second moment)
 MIN_SIGMA_PX = 0.05  # below this a blur is the identity
 

@@ -46,7 +46,8 @@ class ComposeStage(Stage):
                 # only when on: a project without a coma keeps its keys (and byte-identical products)
                 **({"coma": section_params(model.coma)} if model.coma.enabled else {}),
                 # only when on: a project without optics keeps its keys (and its products, byte for byte)
-                **({"optics": section_params(model.optics)} if model.optics.enabled else {})}
+                **({"optics": {**section_params(model.optics), "version": _optics_version()}}
+                   if model.optics.enabled else {})}
 
     def input_files(self, project) -> dict[str, Path]:
         """A user PSF kernel enters the key by content."""
@@ -241,6 +242,14 @@ class ComposeStage(Stage):
         if r.get("optics"):
             sections.append(("Camera optics", _optics_report(ctx.model, r["optics"])))
         return sections
+
+
+def _optics_version() -> int:
+    """The optics models' version (pipeline/render/optics.py), in the key only when the section is on: a
+    change to those models recomputes optics frames and leaves every other project's key alone."""
+    from ..render.optics import OPTICS_VERSION
+
+    return OPTICS_VERSION
 
 
 def _optics_summary(facts: list[dict]) -> dict:
