@@ -219,6 +219,20 @@ def camera_errors(rotations: np.ndarray, centres: np.ndarray, R_true: np.ndarray
             "relative_position_m_median": float(np.median(rel))}
 
 
+def _check_estimated_distortion(params: np.ndarray, rec) -> None:
+    """Refuse a refined OPENCV distortion that folds the field (too few points to estimate it)."""
+    from ...render.optics import Lens, check_monotonic
+
+    camera = next(iter(rec.cameras.values()))
+    p = [float(v) for v in params]
+    try:
+        check_monotonic(Lens(int(camera.width), int(camera.height), p[0], p[2], p[3], k1=p[4], k2=p[5], p1=p[6],
+                             p2=p[7]))
+    except ValueError:
+        raise RuntimeError(f"the estimated distortion (k1={p[4]:.4g}, k2={p[5]:.4g}, p1={p[6]:.3g}, p2={p[7]:.3g}) "
+                           f"folds the field: {rec.num_points3D()} points are too few to estimate it") from None
+
+
 class NavigationMapper(Mapper):
     """Triangulation from the known poses and a bundle adjustment with the navigation priors."""
 
@@ -249,6 +263,7 @@ class NavigationMapper(Mapper):
                    refine_distortion(cfg))
             if refine_distortion(cfg):  # the next round triangulates with the refined distortion
                 camera = np.array(next(iter(rec.cameras.values())).params, copy=True)
+                _check_estimated_distortion(camera, rec)
             for image_id, k in ids.items():
                 rotations[k] = rec.image(image_id).cam_from_world().rotation.matrix()
                 centres[k] = np.asarray(rec.image(image_id).projection_center())
