@@ -255,6 +255,10 @@ class NavigationMapper(Mapper):
         for _ in range(ROUNDS):
             token.check()
             rec = known_pose_model(db_path, images, out, rotations, centres, cfg.seed, token, camera_params=camera)
+            if rec.num_points3D() == 0 and camera is not None:
+                raise RuntimeError(f"no point triangulated with the estimated distortion (k1={camera[4]:.4g}, "
+                                   f"k2={camera[5]:.4g}, p1={camera[6]:.3g}, p2={camera[7]:.3g}): the points "
+                                   "do not constrain it (too few, or all near the centre of the field)")
             if rec.num_points3D() == 0:
                 raise RuntimeError("no point triangulated from the known poses")
             ids = {image_id: frame_index(rec.image(image_id).name) for image_id in rec.reg_image_ids()}
