@@ -1,7 +1,7 @@
 """Live quick-look preview of the spacecraft camera (Qt widget over :class:`QuickLookService`).
 
-The OpenGL context lives in the service's own thread (EGL would otherwise stay current on the GUI
-thread and block Qt's and VTK's GLX contexts). Each :meth:`QuickLookWidget.show_frame` submits a
+The OpenGL context lives on the renderer's own thread (EGL would otherwise stay current on the GUI
+thread and block Qt's and VTK's GLX contexts, and could not be made current where VTK's is). Each :meth:`QuickLookWidget.show_frame` submits a
 render; only the latest request is served, and finished images come back to the GUI thread through
 a queued signal, so scrubbing never freezes the window.
 """
@@ -30,6 +30,33 @@ def preview_optics(instrument, max_side: int) -> tuple[int, int, float]:
     scale = min(1.0, max_side / max(instrument.width, instrument.height))
     w, h = max(1, round(instrument.width * scale)), max(1, round(instrument.height * scale))
     return w, h, instrument.focal_length / instrument.pixel_pitch * w / instrument.width
+
+
+#: Sub-pixels per preview pixel side. One shading sample per pixel left isolated black pixels on the limb
+#: (the interpolated normal of a grazing facet turned from the Sun: aliasing of sub-pixel relief, which a
+#: pixel average removes, as Cycles' does); 2 x 2 costs 4x the fragments of a preview of at most
+#: ``max_side`` pixels (tests/test_quicklook_specks.py).
+PREVIEW_SUPERSAMPLE = 2
+
+
+def _preview_options() -> dict:
+    from pipeline.render.lod import FACET_PX
+
+    # level of detail from the apparent size (pipeline/render/lod.py), facets of about FACET_PX *output* pixels:
+    # the level is chosen in sub-pixels, and sub-pixels need no finer mesh (on llvmpipe triangles are the cost)
+    return {"lod": True, "facet_px": FACET_PX * PREVIEW_SUPERSAMPLE}
+
+
+def preview_request(arrays: dict, model, k: int, max_side: int) -> tuple[tuple, dict]:
+    """Arguments of :meth:`pipeline.render.quicklook.QuickLookRenderer.render` for the preview of frame ``k``."""
+    from pipeline.render.job import model_albedo
+    from pipeline.render.quicklook import QuickLookFrame
+
+    inst, body = model.instrument, model.body
+    frame = QuickLookFrame(arrays["cam_pos_body_m"][k], arrays["R_cam_from_body"][k].T, arrays["sun_dir_body"][k])
+    w, h, focal = preview_optics(inst, max_side)
+    return ((frame, w, h, focal, w / 2, h / 2, body.reflectance, model_albedo(body), body.roughness),
+            {"supersample": PREVIEW_SUPERSAMPLE})
 
 
 class QuickLookWidget(QWidget):
@@ -65,23 +92,16 @@ class QuickLookWidget(QWidget):
 
         self.close_service()
         self._scene = (arrays, model)
-        # level of detail from the apparent size (pipeline/render/lod.py): facets of about FACET_PX pixels
-        self._service = QuickLookService(vertices, faces, lod=True)
+        self._service = QuickLookService(vertices, faces, **_preview_options())
 
     def show_frame(self, k: int) -> None:
         """Request the preview of frame ``k`` (latest request wins)."""
         if self._service is None:
             return
-        from pipeline.render.job import model_albedo
-        from pipeline.render.quicklook import QuickLookFrame
-
         arrays, model = self._scene
-        inst, body = model.instrument, model.body
-        frame = QuickLookFrame(arrays["cam_pos_body_m"][k], arrays["R_cam_from_body"][k].T, arrays["sun_dir_body"][k])
         self.requested_frame = k
-        w, h, focal = preview_optics(inst, self.max_side)
-        future = self._service.submit(frame, w, h, focal, w / 2, h / 2, body.reflectance, model_albedo(body),
-                                      body.roughness, supersample=1)
+        args, kwargs = preview_request(arrays, model, k, self.max_side)
+        future = self._service.submit(*args, **kwargs)
         future.add_done_callback(lambda f, k=k: None if f.cancelled() or f.exception() else self._deliver(k, f.result()))
         self.facts.setText(frame_facts(arrays, k))
 

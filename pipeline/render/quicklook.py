@@ -74,7 +74,9 @@ uniform float roughness;
 uniform int model;  // 0 Lambert, 1 Lommel-Seeliger, 2 Oren-Nayar
 uniform sampler2DShadow shadow_map;  // depth comparison with bilinear weights: 2x2 percentage-closer filter
 uniform float shadow_bias;    // depth bias [depth units]
-uniform float shadow_offset;  // normal offset [scene units] at grazing Sun
+uniform float shadow_offset;  // normal offset [scene units] at grazing Sun (the map's texels)
+uniform float shadow_gap;     // normal offset [scene units] at any Sun: the coarser shadow mesh may lie above
+                              // the drawn surface by about its edge length whatever the Sun's incidence
 uniform mat4 light_mvp;
 #ifdef MODEL
 uniform float body_id;  // 1: the primary, k + 1: secondary k
@@ -104,7 +106,7 @@ void main() {
         // light-space position here rather than in the vertex shader (vertex work is the serial part on
         // llvmpipe), moved off the surface along the normal by more the more the Sun grazes it, so that
         // neither the map's texels nor a coarser shadow mesh shadow a facet by itself (acne)
-        vec3 p = v_pos + n * (shadow_offset * sqrt(max(1.0 - mu0 * mu0, 0.0)));
+        vec3 p = v_pos + n * (shadow_offset * sqrt(max(1.0 - mu0 * mu0, 0.0)) + shadow_gap);
         vec4 v_light = light_mvp * vec4(p, 1.0);
         vec3 lp = v_light.xyz / v_light.w * 0.5 + 0.5;
         float lit = texture(shadow_map, vec3(lp.xy, lp.z - shadow_bias));
@@ -378,6 +380,16 @@ class QuickLookRenderer:
             self._levels[level] = (main, self.ctx.vertex_array(self.depth_prog, [(vbo, "3f", "in_pos")], ibo), len(f))
         return self._levels[level]
 
+    def _cull(self, level: int) -> None:
+        """Back faces culled on the full mesh only (its winding is checked): vertex clustering flips some
+        triangles of the decimated levels, and culling them left background-coloured holes in the body."""
+        import moderngl
+
+        if self.cull and level == 0:
+            self.ctx.enable(moderngl.CULL_FACE)
+        else:
+            self.ctx.disable(moderngl.CULL_FACE)
+
     def _gap(self, level: int, shadow_level: int) -> float:
         """Mean edge length [scene units] of the shadow mesh when it is coarser than the drawn one, else 0."""
         if shadow_level <= level:
@@ -451,11 +463,11 @@ class QuickLookRenderer:
             shadow_level = self.chain.clamp(level + self.shadow_coarsen)
             size = int(min(self.shadow_size, max(256, 2 ** math.ceil(math.log2(max(2.0 * min(d_px, 1e6), 1.0))))))
         self.ctx.enable(moderngl.DEPTH_TEST)
-        if self.cull:
-            self.ctx.enable(moderngl.CULL_FACE)
+        self._cull(shadow_level)
         shadow_tex, light = self._shadow(sun, shadow_level, size)
         vao, _, self.triangles = self._buffers(level)
         self.level = level
+        self._cull(level)
         fbo = self._target(width * s, height * s)
         fbo.use()
         fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
@@ -473,7 +485,10 @@ class QuickLookRenderer:
         # the map's texels and the distance between the shadow mesh and the drawn one
         texel = 2.0 / size
         p["shadow_bias"].value = 0.5 * texel / 4.0
-        p["shadow_offset"].value = self.shadow_texels * texel + self.shadow_mesh_gap * self._gap(level, shadow_level)
+        p["shadow_offset"].value = self.shadow_texels * texel
+        # the mesh gap is not scaled by the Sun's grazing: under a Sun near the normal a point of the drawn
+        # (finer) surface below the coarse shadow mesh was shadowed by it, black specks across the lit disk
+        p["shadow_gap"].value = self.shadow_mesh_gap * self._gap(level, shadow_level)
         vao.render(moderngl.TRIANGLES)
         if self.cull:
             self.ctx.disable(moderngl.CULL_FACE)
