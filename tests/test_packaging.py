@@ -51,13 +51,14 @@ def test_sdist_and_wheel_carry_the_resources(dist):
                       for p in (ROOT / "resources" / "examples").glob(pattern))
     shapes = sorted(p.name for p in (ROOT / "resources" / "shapes").iterdir())
     names = zipfile.ZipFile(dist["wheel"]).namelist()
-    assert sorted(Path(n).name for n in names if n.startswith("pipeline/_resources/examples/")) == examples
-    assert sorted(Path(n).name for n in names if n.startswith("pipeline/_resources/shapes/")) == shapes
+    resources = "sispo_studio/pipeline/_resources"
+    assert sorted(Path(n).name for n in names if n.startswith(f"{resources}/examples/")) == examples
+    assert sorted(Path(n).name for n in names if n.startswith(f"{resources}/shapes/")) == shapes
     for module in ("pipeline/executors/cluster.py", "pipeline/render/worker.py", "app/cli.py", "viewer/__init__.py"):
-        assert module in names
+        assert f"sispo_studio/{module}" in names
     entry_points = zipfile.ZipFile(dist["wheel"]).read(
         next(n for n in names if n.endswith(".dist-info/entry_points.txt"))).decode()
-    assert "sispo = app.cli:main" in entry_points
+    assert "sispo = sispo_studio.app.cli:main" in entry_points
     with tarfile.open(dist["sdist"]) as sdist:
         members = {Path(*Path(m).parts[1:]).as_posix() for m in sdist.getnames()}
     for path in ("resources/examples/quick.sispo", "requirements.lock", "setup.py", "docs/cluster.md",
@@ -84,10 +85,13 @@ def test_wheel_installs_into_a_fresh_venv_and_runs_quick(dist, tmp_path):
     work = tmp_path / "work"  # outside the source tree: nothing can come from the checkout
     work.mkdir()
     env = _clean_env()
-    where = subprocess.run([python, "-c", "import pipeline, app; print(pipeline.__file__); print(app.__file__)"],
+    where = subprocess.run([python, "-c", "import sispo_studio.pipeline as p, sispo_studio.app as a; "
+                            "print(p.__file__); print(a.__file__)"],
                            cwd=work, env=env, capture_output=True, text=True, check=True).stdout.split()
     assert all(path.startswith(str(tmp_path / "venv")) for path in where), where
     sispo = tmp_path / "venv" / "bin" / "sispo"
+    res = subprocess.run([sispo, "--version"], cwd=work, env=env, capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0 and res.stdout.strip() == "sispo-studio 0.1.0", res.stderr
     res = subprocess.run([sispo, "examples", "ex"], cwd=work, env=env, capture_output=True, text=True, timeout=60)
     assert res.returncode == 0, res.stderr
     assert (work / "ex" / "quick.sispo").read_text() == (ROOT / "resources/examples/quick.sispo").read_text()
@@ -99,10 +103,55 @@ def test_wheel_installs_into_a_fresh_venv_and_runs_quick(dist, tmp_path):
         ("scene", "done"), ("render", "done"), ("compose", "done"), ("compress", "done")]
     assert manifest["stages"][1]["items_total"] == 40
     # a shipped shape model comes from the wheel's package data
-    res = subprocess.run([python, "-c", "from pipeline.scene.shapes import RESOURCE_DIR, SHIPPED; "
+    res = subprocess.run([sispo, "validate", "ex/quick.sispo"], cwd=work, env=env, capture_output=True, text=True,
+                         timeout=60)
+    assert res.returncode == 0 and 'encounter.distance = "20 km" -> 20000 m' in res.stdout, res.stderr
+    res = subprocess.run([python, "-c", "from sispo_studio.pipeline.scene.shapes import RESOURCE_DIR, SHIPPED; "
                           "print(all((RESOURCE_DIR / f).is_file() for f in SHIPPED.values()), RESOURCE_DIR)"],
                          cwd=work, env=env, capture_output=True, text=True, check=True)
     assert res.stdout.startswith("True ") and str(tmp_path / "venv") in res.stdout
+
+
+def test_wheel_installs_one_top_level_package_and_no_generic_names(dist, tmp_path):
+    """``app``, ``pipeline`` and ``viewer`` are namespaced under ``sispo_studio``: nothing else at the top level,
+    no absolute import of the three left in the installed modules, and none of them importable by itself."""
+    wheel = zipfile.ZipFile(dist["wheel"])
+    top = {name.split("/")[0] for name in wheel.namelist()}
+    assert top == {"sispo_studio", "sispo_studio-0.1.0.dist-info"}, top
+    left = [f"{name}: {line.strip()}" for name in wheel.namelist() if name.endswith(".py")
+            for line in wheel.read(name).decode().splitlines()
+            if line.lstrip().startswith(("from pipeline", "from app", "from viewer", "import pipeline", "import app",
+                                         "import viewer"))]
+    assert left == []
+    rewritten = wheel.read("sispo_studio/app/cli.py").decode()
+    assert "from sispo_studio.pipeline import cli" in rewritten
+    # the same lines as the checkout: a traceback of the installed app points at the checkout's line numbers
+    assert len(rewritten.splitlines()) == len((ROOT / "app" / "cli.py").read_text().splitlines())
+    python = _fresh_venv(tmp_path / "venv")
+    res = subprocess.run([sys.executable, "-m", "pip", "--python", str(python), "install", "-q", "--no-deps",
+                          "--no-index", "--force-reinstall", str(dist["wheel"])],  # the test venv's editable one
+                         capture_output=True, text=True, timeout=300)            # is seen through the .pth
+    assert res.returncode == 0, res.stderr
+    probe = ("import importlib.util, json, sys; import sispo_studio.app.main_window, sispo_studio.viewer; "
+             "print(json.dumps([[n, importlib.util.find_spec(n) is not None] for n in ('pipeline', 'app', 'viewer')]"
+             " + [sorted(m for m in sys.modules if m.split('.')[0] in ('pipeline', 'app', 'viewer'))]))")
+    res = subprocess.run([python, "-c", probe], cwd=tmp_path, env=_clean_env(QT_QPA_PLATFORM="offscreen"),
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert json.loads(res.stdout) == [["pipeline", False], ["app", False], ["viewer", False], []]
+
+
+def test_namespacing_refuses_a_plain_import_of_the_packages():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("sispo_setup", ROOT / "setup.py")
+    source = (ROOT / "setup.py").read_text().split("\nsetup(")[0]  # the helpers, not the setup() call
+    module = importlib.util.module_from_spec(spec)
+    exec(compile(source, str(ROOT / "setup.py"), "exec"), module.__dict__)
+    assert module.namespaced("from pipeline.cache import Cache\n    from viewer import x\nfrom pipelines import y\n") == (
+        "from sispo_studio.pipeline.cache import Cache\n    from sispo_studio.viewer import x\nfrom pipelines import y\n")
+    with pytest.raises(ValueError, match="use 'from pipeline... import"):
+        module.namespaced("import pipeline.cache\n")
 
 
 def _desktop_entry(path: Path) -> dict:

@@ -333,7 +333,7 @@ def launch_worker(job: dict, frames: list[dict], folder: Path, token, timeout_s:
         handle.write(json.dumps({**job, "frames": frames}))
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(PACKAGE_ROOT), os.environ.get("PYTHONPATH", "")]))
     try:
-        return run_process([sys.executable, "-m", "pipeline.render.worker", str(job_path)], token=token,
+        return run_process([sys.executable, "-m", f"{__package__}.worker", str(job_path)], token=token,
                            timeout_s=timeout_s, env=env, on_line=on_line, idle_timeout_s=idle_timeout_s)
     finally:
         job_path.unlink(missing_ok=True)

@@ -80,7 +80,7 @@ def read_blend_mesh(path: str | os.PathLike, object_name: str | None,
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(PACKAGE_ROOT), os.environ.get("PYTHONPATH", "")]))
     with tempfile.TemporaryDirectory(prefix="sispo-blend-") as tmp:
         out = Path(tmp) / "mesh.npz"
-        result = run_process([sys.executable, "-m", "pipeline.scene.blend_worker", str(path), object_name or "",
+        result = run_process([sys.executable, "-m", f"{__package__}.blend_worker", str(path), object_name or "",
                               str(out)], timeout_s=timeout_s, env=env)
         lines = result.stdout.splitlines()
         errors = [line[len("ERROR "):] for line in lines if line.startswith("ERROR ")]
