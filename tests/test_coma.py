@@ -216,3 +216,13 @@ def test_a_coma_around_a_multiple_system_is_refused(quick_copy):
     assert binary.model.secondaries  # a valid binary without a coma
     with pytest.raises((ProjectError, ValueError), match="coma"):
         binary.with_changes({"coma.enabled": True})
+
+
+def test_the_report_flags_an_optically_thick_coma():
+    from pipeline.render.coma import report_text
+
+    facts = {"coma_share_mean": 0.2, "coma_cost_s_per_frame": 0.4, "coma_cpu_s_per_frame": 0.3}
+    thin = report_text(Coma(enabled=True), {**facts, "coma_tau_max": 0.06})
+    thick = report_text(Coma(enabled=True, afrho="100 m"), {**facts, "coma_tau_max": 0.64})
+    assert "0.4 s per frame" in thin and "WARNING" not in thin
+    assert "WARNING" in thick and "optically thin" in thick

@@ -47,6 +47,7 @@ import numpy as np
 
 AFRHO_REFERENCE = "A'Hearn et al. 1984, AJ 89, 579 (eq. 1)"
 PHASE_FUNCTIONS = ("none", "henyey_greenstein")
+THIN_TAU = 0.1  # above this optical depth the optically thin coma brightness is flagged in the report
 
 
 def phase_ratio(phase_rad, kind: str, g: float = 0.0):
@@ -494,6 +495,10 @@ def report_text(coma, summary: dict) -> str:
             + f", {jets} jet{'s' if jets != 1 else ''}")
     if "coma_cost_s_per_frame" not in summary:
         return text + "; cost not recorded (entry from an older version)"
-    return (text + f"; {100 * summary['coma_share_mean']:.1f} % of the light in a frame on average, nucleus "
-            f"optical depth up to τ = {summary['coma_tau_max']:.3g} (dimmed by exp(-τ)); cost "
-            f"{summary['coma_cost_s_per_frame']:.3g} s per frame ({summary['coma_cpu_s_per_frame']:.3g} CPU-s)")
+    text += (f"; {100 * summary['coma_share_mean']:.1f} % of the light in a frame on average, nucleus "
+             f"optical depth up to τ = {summary['coma_tau_max']:.3g} (dimmed by exp(-τ)); cost "
+             f"{summary['coma_cost_s_per_frame']:.3g} s per frame ({summary['coma_cpu_s_per_frame']:.3g} CPU-s)")
+    if summary["coma_tau_max"] > THIN_TAU:
+        text += (f". WARNING: τ > {THIN_TAU:g} near the nucleus: the coma's own brightness is computed optically "
+                 "thin (no self-extinction, single scattering) and is overestimated there")
+    return text
