@@ -108,6 +108,11 @@ def test_nucleus_depth_is_the_ray_distance_to_the_surface():
     # level-5 icosphere: facets ~ 0.04 R across, chord sagitta below 0.3 % of R
     np.testing.assert_allclose(depth[inner], exact[inner], atol=3e-3 * R)
     assert np.isinf(depth[b2 > (1.01 * R) ** 2]).all()
+    # inside the render window the same depths (the window only bounds the work)
+    window = (60, 70, 200, 190)
+    cropped = nucleus_depth(V, Fc, cam, np.eye(3), f, n, n, window)
+    np.testing.assert_array_equal(cropped[70:190, 60:200], depth[70:190, 60:200])
+    assert np.isinf(cropped[:70]).all() and np.isinf(cropped[:, 200:]).all()
 
 
 def test_the_coma_in_front_dims_the_nucleus_by_its_optical_depth():
