@@ -52,8 +52,13 @@ def preview_request(arrays: dict, model, k: int, max_side: int) -> tuple[tuple, 
     from pipeline.render.job import model_albedo
     from pipeline.render.quicklook import QuickLookFrame
 
+    from .scene3d_bodies import secondaries
+
     inst, body = model.instrument, model.body
-    frame = QuickLookFrame(arrays["cam_pos_body_m"][k], arrays["R_cam_from_body"][k].T, arrays["sun_dir_body"][k])
+    poses = tuple((arrays["sec_pos_body_m"][k, j], arrays["R_body_from_sec"][k, j])
+                  for j in range(len(secondaries(arrays))))
+    frame = QuickLookFrame(arrays["cam_pos_body_m"][k], arrays["R_cam_from_body"][k].T, arrays["sun_dir_body"][k],
+                           poses)
     w, h, focal = preview_optics(inst, max_side)
     return ((frame, w, h, focal, w / 2, h / 2, body.reflectance, model_albedo(body), body.roughness),
             {"supersample": PREVIEW_SUPERSAMPLE})
@@ -92,7 +97,15 @@ class QuickLookWidget(QWidget):
 
         self.close_service()
         self._scene = (arrays, model)
-        self._service = QuickLookService(vertices, faces, **_preview_options())
+        from pipeline.render.job import model_albedo
+        from pipeline.render.quicklook import QuickLookBody
+
+        from .scene3d_bodies import secondaries
+
+        # a multiple system: the other bodies with their own surfaces (their meshes ride with the arrays)
+        others = [QuickLookBody(v, f, b.reflectance, model_albedo(b), b.roughness)
+                  for (v, f), b in zip(secondaries(arrays), model.secondaries)]
+        self._service = QuickLookService(vertices, faces, secondaries=others, **_preview_options())
 
     def show_frame(self, k: int) -> None:
         """Request the preview of frame ``k`` (latest request wins)."""
