@@ -8,6 +8,7 @@ import math
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from pipeline.batch import run_batch
 from pipeline.project import load_project
@@ -67,6 +68,8 @@ def test_coma_off_keeps_keys_and_products_and_on_adds_the_coma(quick_copy, tmp_p
     assert summary["compose"]["coma_cost_s_per_frame"] > 0
     report = (on / "report.html").read_text()
     assert "dust coma" in report and "s per frame" in report  # what was added and its cost per frame
+    r_h = float(np.linalg.norm(np.load(on / "stages" / "scene" / "frames.npz")["body_r_m"][0])) / 149_597_870_700.0
+    assert summary["compose"]["coma_rh_au_min"] == pytest.approx(r_h, rel=1e-3)
     render = Cache(tmp_path / "c1").get(keys_on["render"])
     for k in range(2):
         item = f"f{k:04d}"

@@ -45,6 +45,7 @@ import math
 
 import numpy as np
 
+AU_M = 149_597_870_700.0  # IAU 2012 (the same constant as pipeline.render.photometry)
 AFRHO_REFERENCE = "A'Hearn et al. 1984, AJ 89, 579 (eq. 1)"
 PHASE_FUNCTIONS = ("none", "henyey_greenstein")
 THIN_TAU = 0.1  # above this optical depth the optically thin coma brightness is flagged in the report
@@ -472,7 +473,8 @@ def apply_coma(radiance, alpha, model, arrays: dict, k: int, mesh, window) -> tu
     frame = radiance.astype(np.float64) * out["transmission"] + out["radiance"]
     facts = {"coma_s": time.perf_counter() - start, "coma_cpu_s": time.process_time() - cpu,
              "coma_tau_max": out["tau_max"], "coma_phase_ratio": out["phase_ratio"],
-             "coma_share": float(out["radiance"].sum() / max(frame.sum(), 1e-300))}
+             "coma_share": float(out["radiance"].sum() / max(frame.sum(), 1e-300)),
+             "coma_rh_au": float(np.linalg.norm(arrays["body_r_m"][k])) / AU_M}
     return frame, facts
 
 
@@ -484,7 +486,9 @@ def coma_summary(results: list[dict]) -> dict:
     return {"coma_cost_s_per_frame": sum(r["coma_s"] for r in rows) / len(rows),
             "coma_cpu_s_per_frame": sum(r["coma_cpu_s"] for r in rows) / len(rows),
             "coma_tau_max": max(r["coma_tau_max"] for r in rows),
-            "coma_share_mean": sum(r["coma_share"] for r in rows) / len(rows)}
+            "coma_share_mean": sum(r["coma_share"] for r in rows) / len(rows),
+            "coma_rh_au_min": min(r.get("coma_rh_au", math.nan) for r in rows),
+            "coma_rh_au_max": max(r.get("coma_rh_au", math.nan) for r in rows)}
 
 
 def report_text(coma, summary: dict) -> str:
@@ -495,6 +499,9 @@ def report_text(coma, summary: dict) -> str:
             + f", {jets} jet{'s' if jets != 1 else ''}")
     if "coma_cost_s_per_frame" not in summary:
         return text + "; cost not recorded (entry from an older version)"
+    lo, hi = summary.get("coma_rh_au_min"), summary.get("coma_rh_au_max")
+    if lo is not None and hi is not None:  # the Sun's 1/r_h² is applied by the compose stage
+        text += f" at r_h = {lo:.3f} au" if abs(hi - lo) < 5e-4 else f" at r_h = {lo:.3f} - {hi:.3f} au"
     text += (f"; {100 * summary['coma_share_mean']:.1f} % of the light in a frame on average, nucleus "
              f"optical depth up to τ = {summary['coma_tau_max']:.3g} (dimmed by exp(-τ)); cost "
              f"{summary['coma_cost_s_per_frame']:.3g} s per frame ({summary['coma_cpu_s_per_frame']:.3g} CPU-s)")
