@@ -15,7 +15,8 @@ from pathlib import Path
 from PySide6.QtCore import Qt, QUrl, Signal
 from PySide6.QtGui import QDesktopServices
 from PySide6.QtWidgets import (QCheckBox, QComboBox, QFormLayout, QGroupBox, QHBoxLayout, QLabel, QLineEdit,
-                               QScrollArea, QTabWidget, QVBoxLayout, QWidget)
+                               QListView, QListWidget, QListWidgetItem, QScrollArea, QStackedWidget, QVBoxLayout,
+                               QWidget)
 
 from pipeline.project.schema import SECTIONS, ProjectModel
 
@@ -151,16 +152,55 @@ class FieldEditor(QWidget):
         self.input.setStyleSheet("border: 1px solid #c62828;" if message else "")
 
 
-class ProjectForms(QTabWidget):
-    """All sections' forms; ``edited(path, value)`` for every committed edit."""
+class SectionList(QListWidget):
+    """Section names flowing in rows across the dock's width, every one visible whatever the window size.
+
+    The forms had one vertical tab per section on the left: some twenty tabs need about 1 200 px, so at
+    the default window size the last visible one was cut ("sensor") and the rest needed the scroll arrows.
+    """
+
+    def __init__(self, parent=None):
+        super().__init__(parent)
+        self.setViewMode(QListView.ListMode)
+        self.setFlow(QListView.LeftToRight)
+        self.setWrapping(True)
+        self.setResizeMode(QListView.Adjust)
+        self.setSpacing(1)
+        self.setHorizontalScrollBarPolicy(Qt.ScrollBarAlwaysOff)
+        self.setVerticalScrollBarPolicy(Qt.ScrollBarAlwaysOff)
+        self.setStyleSheet("QListWidget::item { padding: 1px 5px; border: 1px solid #ccc; border-radius: 3px; }"
+                           "QListWidget::item:selected { background: #1f77b4; color: white; }")
+
+    def fit_height(self) -> None:
+        """Grow to show every row of names (called on resize and when names are added)."""
+        if not self.count():
+            return
+        bottom = max(self.visualItemRect(self.item(i)).bottom() for i in range(self.count()))
+        self.setFixedHeight(bottom + 2 * self.frameWidth() + 4)
+
+    def resizeEvent(self, event) -> None:  # noqa: N802 (Qt naming)
+        super().resizeEvent(event)
+        self.doItemsLayout()
+        self.fit_height()
+
+
+class ProjectForms(QWidget):
+    """All sections' forms, one page per section chosen from :class:`SectionList`; ``edited(path, value)``
+    for every committed edit. Pages are addressed like a tab widget's (:meth:`setCurrentIndex`,
+    :meth:`tabText`, :meth:`count`)."""
 
     edited = Signal(str, object)
 
     def __init__(self, parent=None):
         super().__init__(parent)
-        self.setTabPosition(QTabWidget.West)
-        self.setUsesScrollButtons(True)
-        self.tabBar().setElideMode(Qt.ElideNone)  # a section name is never cut ("sensor" was cut to "se...")
+        self.sections = SectionList()
+        self.pages = QStackedWidget()
+        box = QVBoxLayout(self)
+        box.setContentsMargins(0, 0, 0, 0)
+        box.setSpacing(2)
+        box.addWidget(self.sections)
+        box.addWidget(self.pages, 1)
+        self.sections.currentRowChanged.connect(self.pages.setCurrentIndex)
         self.editors: dict[str, FieldEditor] = {}
         self.labels: dict[str, QLabel] = {}
         for section in SECTIONS:
@@ -189,6 +229,38 @@ class ProjectForms(QTabWidget):
             scroll.setWidget(page)
             self.addTab(scroll, section)
             self.setTabToolTip(self.count() - 1, f"[{section}]: {doc.text()}")
+        self.sections.setCurrentRow(0)
+        self.sections.fit_height()
+
+    # --- pages, addressed as a tab widget's ---------------------------------------------------------
+    def addTab(self, page: QWidget, name: str) -> int:  # noqa: N802 (the QTabWidget spelling)
+        """Add a section page; returns its index."""
+        self.sections.addItem(QListWidgetItem(name))
+        return self.pages.addWidget(page)
+
+    def count(self) -> int:
+        """Number of section pages."""
+        return self.pages.count()
+
+    def tabText(self, index: int) -> str:  # noqa: N802
+        """Section name of page ``index``."""
+        return self.sections.item(index).text()
+
+    def setTabToolTip(self, index: int, tip: str) -> None:  # noqa: N802
+        """Tooltip of a section name."""
+        self.sections.item(index).setToolTip(tip)
+
+    def currentIndex(self) -> int:  # noqa: N802
+        """Index of the page shown."""
+        return self.pages.currentIndex()
+
+    def setCurrentIndex(self, index: int) -> None:  # noqa: N802
+        """Show page ``index``."""
+        self.sections.setCurrentRow(index)
+
+    def widget(self, index: int) -> QWidget:
+        """Page ``index``."""
+        return self.pages.widget(index)
 
     def _add_list_section(self, form: QFormLayout, section: str, info, item) -> None:
         """A section that is an array of tables: one editor for the array, then what each table may hold."""

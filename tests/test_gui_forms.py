@@ -103,6 +103,29 @@ def test_angle_fields_are_shown_in_degrees():
     assert all(s.units[0] == "deg/s" for s in rates)
 
 
+def _every_section_name_visible(forms) -> None:
+    """Every section name lies wholly inside the section list's viewport, text not cut (e.g. "sensor")."""
+    names = forms.sections
+    viewport = names.viewport().rect()
+    assert forms.count() == len(SECTIONS) and [forms.tabText(i) for i in range(forms.count())] == list(SECTIONS)
+    for i in range(names.count()):
+        rect = names.visualItemRect(names.item(i))
+        assert viewport.contains(rect), (names.item(i).text(), rect, viewport)
+        assert rect.width() >= names.fontMetrics().horizontalAdvance(names.item(i).text()), names.item(i).text()
+
+
+def test_all_section_names_visible_in_the_window_at_its_default_size(qtbot, quick_copy, monkeypatch, tmp_path):
+    from gui_helpers import close_window, open_window
+
+    win = open_window(qtbot, quick_copy, cache_dir=tmp_path / "cache", wait_preview=False)
+    assert (win.width(), win.height()) == (1500, 950)
+    _every_section_name_visible(win.forms)
+    win.forms.setCurrentIndex(SECTIONS.index("sensor"))
+    assert win.forms.pages.currentIndex() == SECTIONS.index("sensor")
+    save_shot(win.params_dock, "forms_sections", readme=True)
+    close_window(win, monkeypatch)
+
+
 def test_form_rows_show_titles_degrees_and_links(qtbot, quick_copy):
     from app.document import ProjectDocument
     from app.forms import ProjectForms, docs_url
@@ -129,11 +152,7 @@ def test_form_rows_show_titles_degrees_and_links(qtbot, quick_copy):
     ra = forms.editors["encounter.approach_ra"] if "encounter.approach_ra" in forms.editors else None
     if ra is not None and doc.value("encounter.approach_ra") is None:
         assert ra.unit.currentText() == "deg"  # an unset angle is typed in degrees
-    bar = forms.tabBar()
-    for i in range(forms.count()):  # every section name fits its tab (none is cut, e.g. "sensor")
-        width = bar.fontMetrics().horizontalAdvance(forms.tabText(i))
-        rect = bar.tabRect(i)
-        assert max(rect.width(), rect.height()) >= width + 4, forms.tabText(i)
+    _every_section_name_visible(forms)
     forms.setCurrentIndex(SECTIONS.index("body"))
     save_shot(forms, "forms_body", readme=True)
     forms.setCurrentIndex(SECTIONS.index("orbit"))
