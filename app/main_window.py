@@ -325,6 +325,7 @@ class MainWindow(FileActions, QMainWindow):
 
         closest = int(np.argmin(arrays["distance_m"]))
         current = closest if getattr(self, "_reset_frame", True) else min(self.timeline.frame, count - 1)
+        self.timeline.set_clock(arrays["tdb_jd1"], arrays["tdb_jd2"])  # UTC / TDB readout
         self.timeline.set_count(count, current)
 
     def _frame_requested(self, _k: int) -> None:

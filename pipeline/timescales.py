@@ -90,3 +90,77 @@ def parse_epoch(value: object) -> Epoch:
     except Exception as exc:  # astropy raises several types for invalid dates
         raise DateError(f"{expected}; {str(exc).splitlines()[0]}") from None
     return Epoch(float(tdb.jd1), float(tdb.jd2), value.strip())
+
+
+_LEAPS_READY = False
+
+
+def _use_iers_leap_seconds() -> None:
+    """Give ERFA the leap-second table of the bundled ``astropy-iers-data`` (ERFA's own ends in 2017).
+
+    Done once; ``parse_epoch`` reads the same table through astropy, so the UTC a user types and the
+    UTC the GUI shows agree.
+    """
+    global _LEAPS_READY
+    if _LEAPS_READY:
+        return
+    import erfa
+    from astropy.utils import iers
+
+    iers.conf.auto_download = False  # no network at run time
+    erfa.leap_seconds.update(iers.LeapSeconds.auto_open())
+    _LEAPS_READY = True
+
+
+def leap_seconds_expire() -> str:
+    """The date (ISO) after which the leap-second table used for UTC is not known to be complete."""
+    import erfa
+
+    _use_iers_leap_seconds()
+    return erfa.leap_seconds.expires.strftime("%Y-%m-%d")
+
+
+def _texts(scale: str, digits: int, d1, d2) -> list[str]:
+    import erfa
+
+    year, month, day, hmsf = erfa.d2dtf(scale, digits, d1, d2)
+    return [f"{y:04d}-{m:02d}-{d:02d} {t['h']:02d}:{t['m']:02d}:{t['s']:02d}.{t['f']:0{digits}d}"
+            for y, m, d, t in zip(year, month, day, hmsf)]
+
+
+def calendar_texts(jd1, jd2, digits: int = 3) -> tuple[list[str], list[str]]:
+    """UTC and TDB calendar texts (``"YYYY-MM-DD hh:mm:ss.fff"``) of two-part TDB Julian dates.
+
+    TDB -> TT by ERFA's ``dtdb`` at the geocentre (the periodic terms, up to 1.7 ms), TT -> TAI
+    (32.184 s), TAI -> UTC by the leap-second table (a leap second reads ``23:59:60.xxx``). UTC is
+    only defined from 1960; before 1972 its rate offsets come from ERFA's ``dat`` table.
+
+    Parameters
+    ----------
+    jd1, jd2 : array_like
+        TDB Julian date in two parts (the scene's ``tdb_jd1``, ``tdb_jd2``).
+    digits : int
+        Decimals of the second (3: milliseconds).
+
+    Returns
+    -------
+    utc, tdb : list of str
+        One text per date.
+    """
+    import warnings
+
+    import erfa
+    import numpy as np
+
+    _use_iers_leap_seconds()
+    jd1 = np.atleast_1d(np.asarray(jd1, dtype=np.float64))
+    jd2 = np.atleast_1d(np.asarray(jd2, dtype=np.float64))
+    tdb = _texts("TDB", digits, jd1, jd2)
+    with warnings.catch_warnings():  # "dubious year": past the table's end, see leap_seconds_expire
+        warnings.simplefilter("ignore", erfa.ErfaWarning)
+        dtr = erfa.dtdb(jd1, jd2, 0.0, 0.0, 0.0, 0.0)  # geocentre: the UT-dependent terms vanish
+        tt1, tt2 = erfa.tdbtt(jd1, jd2, dtr)
+        tai1, tai2 = erfa.tttai(tt1, tt2)
+        utc1, utc2 = erfa.taiutc(tai1, tai2)
+        utc = _texts("UTC", digits, utc1, utc2)
+    return utc, tdb
