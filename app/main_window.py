@@ -174,6 +174,10 @@ class MainWindow(FileActions, QMainWindow):
         self._view_layout.removeWidget(self._view_placeholder)
         self._view_placeholder.deleteLater()
         self._view_layout.addWidget(self.scene_view)
+        from . import results  # the rendered frame (or the preview) over the 3D camera view
+
+        self.scene_view.frame_source = lambda k: results.overlay_frame(self.result_context(), k, self.preview)
+        self.preview.frame_shown.connect(self.scene_view.refresh_overlay)
         if self.scene_arrays is not None:
             self.scene_view.set_scene(*self.scene_arrays)
             self.scene_view.show_frame(self.timeline.frame)

@@ -160,3 +160,24 @@ def largest_error(cache, entry) -> int:
         if e is not None:
             worst = max([worst] + [int(p.get("max_abs_error", 0)) for p in e.result.get("rd", [])])
     return worst
+
+
+def overlay_frame(ctx, k: int, preview=None) -> tuple[np.ndarray, str] | None:
+    """The frame laid over the 3D camera view: ``(image, label)`` or None.
+
+    The render stage's frame ``k`` (Cycles, or the engine the project names) when the render stage has it for the parameters on screen
+    (radiance, asinh-stretched so that a dim limb still shows its outline), else the quick-look
+    preview when it shows frame ``k``.
+    """
+    if ctx is not None and ctx.project is not None and ctx.states:
+        state = ctx.states.get("render")
+        entry = item_entry(ctx.cache, state.entry, frame_item(k)) if state is not None else None
+        if entry is not None:
+            from pipeline.render.images import asinh_stretch
+            from pipeline.stages.render import rendered_frame
+
+            radiance = rendered_frame(entry, ctx.project.model.instrument)[0]
+            return asinh_stretch(radiance), f"rendered frame {k} ({ctx.project.model.render.engine})"
+    if preview is not None and getattr(preview, "shown_frame", -1) == k and preview.last_image is not None:
+        return preview.last_image, f"quick-look of frame {k}"
+    return None
