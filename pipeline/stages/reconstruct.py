@@ -72,9 +72,15 @@ class ReconstructStage(Stage):
                     "mesh": None if cfg.mesh == "none" else backend_key(MESHERS.get(cfg.mesh))}
         navigation = section_params(model.navigation) if any(MAPPERS.get(n).needs_navigation
                                                                for n in cfg.mappers) else None
-        return {"reconstruction": section_params(model.reconstruction), "backends": backends,
+        from ..reconstruct.frames import Intrinsics
+
+        intr = Intrinsics.from_project(model)
+        # the camera model and distortion only when not a pinhole: a project without optics keeps its key
+        lens = {"lens": {"intrinsics": cfg.intrinsics, "model": intr.model, "distortion": list(intr.distortion)}} \
+            if intr.model != "PINHOLE" else {}
+        return {"reconstruction": section_params(model.reconstruction, exclude=("intrinsics",)), "backends": backends,
                 "navigation": navigation,
-                "camera": {k: inst[k] for k in ("width", "height", "pixel_pitch", "focal_length")}}
+                "camera": {k: inst[k] for k in ("width", "height", "pixel_pitch", "focal_length")}, **lens}
 
     def run(self, ctx: StageContext, folder: Path, items) -> dict:
         cfg = ctx.model.reconstruction
@@ -93,7 +99,7 @@ class ReconstructStage(Stage):
         from ..reconstruct.frames import Intrinsics, prepare_images
 
         cfg, inst = ctx.model.reconstruction, ctx.model.instrument
-        intr = Intrinsics.from_instrument(inst)
+        intr = Intrinsics.from_project(ctx.model)  # with the [optics] distortion when the frames have one
         scene = frame_arrays(ctx.upstream["scene"])
         if ctx.model.navigation.enabled:
             scene = {**scene, "navigation": ctx.model.navigation}  # the knowledge's error model, for its mapper
@@ -108,7 +114,17 @@ class ReconstructStage(Stage):
                              "link or not sent): a reconstruction needs at least 2")
         images = folder / IMAGES
         crops = work / "crops" if cfg.feature_crop else None
-        facts = prepare_images(frames, images, cfg.contrast, cfg.body_mask, crops)
+        exclude = None
+        if ctx.model.secondaries:  # a multiple system: the primary reconstructed alone, the secondaries masked
+            from ..reconstruct.bodies import secondary_masks
+            from .scene import secondary_meshes, truth_mesh
+
+            say("secondaries masked (truth silhouettes)")
+            exclude = secondary_masks(scene, truth_mesh(ctx.upstream["scene"]), secondary_meshes(ctx.upstream["scene"]),
+                                      intr, list(frames))
+        facts = prepare_images(frames, images, cfg.contrast, cfg.body_mask, crops, exclude)
+        if exclude is not None:
+            masked = [int(exclude[n].sum()) for n in frames]
         timings["prepare_s"] = time.monotonic() - started
         say(f"features and matching ({len(frames)} frames)")
         mappers = [MAPPERS.get(name) for name in cfg.mappers]
@@ -141,6 +157,13 @@ class ReconstructStage(Stage):
                   "chosen": chosen.name if chosen else None, "candidates": [c.to_json() for c in candidates],
                   **counts, "keypoints_mean": float(np.mean(list(counts["keypoints"].values()))) if frames else 0.0,
                   "notes": [], "reference": result_reference}
+        if exclude is not None:
+            result["secondaries_masked"] = {"bodies": [b.name for b in ctx.model.secondaries],
+                                            "px_mean": float(np.mean(masked)), "px_max": int(max(masked)),
+                                            "frames_with_secondary": int(sum(1 for m in masked if m))}
+            result["notes"].append("multiple system: " + ", ".join(b.name for b in ctx.model.secondaries)
+                                   + f" masked out of the primary's frames (truth silhouettes grown by a few px; "
+                                   f"{result['secondaries_masked']['px_mean']:.0f} px per frame on average)")
         products = {"registered": 0, "points": 0, "dense_points": 0, "mesh_vertices": 0, "mesh_faces": 0}
         if chosen is not None:
             model, arrays = models[chosen.name]
@@ -149,7 +172,22 @@ class ReconstructStage(Stage):
             model.export_PLY(str(folder / SPARSE_POINTS))
             np.savez(folder / MODEL, **arrays)
             products.update(registered=chosen.registered, points=chosen.points)
-            products.update(self._surface(ctx, folder, work, arrays, images, intr, result["notes"], timings))
+            dense_images, dense_intr = images, intr
+            if intr.model != "PINHOLE":  # dense stereo models a pinhole: undistort with the chosen model's camera
+                from ..reconstruct.frames import undistort_folder
+
+                camera = next(iter(model.cameras.values()))
+                result["camera"] = {"model": intr.model, "intrinsics": cfg.intrinsics,
+                                    "params": [float(v) for v in camera.params],
+                                    "given": [float(v) for v in intr.colmap_params().split(",")],
+                                    # the simulation's coefficients (k1, k2, p1, p2, k3): a diagnostic under 'estimate'
+                                    "true": [ctx.model.optics.k1, ctx.model.optics.k2, ctx.model.optics.p1,
+                                             ctx.model.optics.p2, ctx.model.optics.k3] if ctx.model.optics.enabled
+                                    else [0.0] * 5}
+                dense_images, dense_intr = undistort_folder(images, work / "undistorted", intr.model,
+                                                            camera.params), intr.pinhole
+            products.update(self._surface(ctx, folder, work, arrays, dense_images, dense_intr, result["notes"],
+                                          timings))
         result.update(products)
         result["timings_s"] = timings
         features = None
@@ -248,9 +286,12 @@ class ReconstructStage(Stage):
         if not r.get("enabled", True):
             return [(self.title, "<p>Reconstruction is disabled in this project.</p>")]
         fmt = lambda v, f="{:.3f}": "–" if v is None else f.format(v)  # noqa: E731
-        rows = [[rep.Raw(f"<b>{c['name']}</b>") if c["name"] == r["chosen"] else c["name"], c["status"],
-                 c["registered"], c["points"], fmt(c["reprojection_px"]), fmt(c["track_length"], "{:.2f}"),
-                 f"{c['seconds']:.1f}", c["note"]] for c in r["candidates"]]
+        rows = []
+        for c in rep.chosen_first(r["candidates"], r["chosen"], key=lambda c: c["name"]):
+            ok = c["status"] == "ok"
+            rows.append([rep.candidate_cell(c["name"], c["name"] == r["chosen"], ok), rep.state_cell(c["status"]),
+                         c["registered"] if ok else "–", c["points"] if ok else "–", fmt(c["reprojection_px"]),
+                         fmt(c["track_length"], "{:.2f}"), f"{c['seconds']:.1f}", c["note"]])
         body = rep.table(["mapper", "status", "registered", "points", "reproj. [px]", "track length", "time [s]",
                           "note"], rows, (2, 3, 4, 5, 6))
         body += rep.table(["product", "value"], [
@@ -260,6 +301,7 @@ class ReconstructStage(Stage):
             ["verified pairs", r["verified_pairs"]], ["sparse points", r["points"]],
             ["dense points", r["dense_points"]], ["mesh vertices / faces", f"{r['mesh_vertices']} / {r['mesh_faces']}"],
             ["watertight surface faces (before trimming; not scored)", r.get("watertight_faces", "–")],
+            *([["camera (COLMAP)", _camera_text(r["camera"])]] if r.get("camera") else []),
         ])
         body += rep.table(["step", "time [s]"], [[k[:-2], f"{v:.2f}"] for k, v in r["timings_s"].items()], (1,))
         for line in r["diagnoses"] + r["notes"]:
@@ -268,6 +310,22 @@ class ReconstructStage(Stage):
 
     def summary(self, entry) -> dict:
         r = entry.result
-        keys = ("chosen", "frames", "received", "registered", "points", "dense_points", "mesh_vertices", "mesh_faces",
+        # a multiple system's masked secondaries (only then: one-body summaries keep their keys)
+        extra = {"secondaries_masked": r["secondaries_masked"]} if r.get("secondaries_masked") else {}
+        if r.get("camera"):  # only with an [optics] distortion (or intrinsics = 'estimate')
+            return {**{k: r.get(k) for k in SUMMARY_KEYS}, "camera": r["camera"], **extra}
+        return {**{k: r.get(k) for k in SUMMARY_KEYS}, **extra}
+
+
+SUMMARY_KEYS = ("chosen", "frames", "received", "registered", "points", "dense_points", "mesh_vertices", "mesh_faces",
                 "keypoints_mean", "diagnoses")
-        return {k: r.get(k) for k in keys}
+
+
+def _camera_text(camera: dict) -> str:
+    """The chosen model's distortion against the one given (known: equal; estimate: refined from zero)."""
+    names = ("k1", "k2", "p1", "p2", "k3")
+    got, true = camera["params"][4:9], camera["true"]
+    pairs = ", ".join(f"{n} = {g:.4g}" + ("" if camera["intrinsics"] == "known" else f" (simulated {t:.4g})")
+                      for n, g, t in zip(names, got, true))
+    how = "given and fixed" if camera["intrinsics"] == "known" else "estimated by bundle adjustment"
+    return f"{camera['model']}, distortion {how}: {pairs}"
