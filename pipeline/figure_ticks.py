@@ -4,7 +4,7 @@ Log axes are where labels collide: over less than about two decades matplotlib l
 too (``2×10⁰ 3×10⁰ 4×10⁰ 6×10⁰ ...``) and on a narrow panel those run into each other. Two pieces:
 
 - :func:`log_axis` puts an axis on a log scale with decade labels and, only where the axis spans too
-  few decades to have two of them, plain-number labels at 2 and 5 (the one call every figure uses
+  few decades to have two of them, plain-number minor labels (the one call every figure uses
   instead of ``set_xscale("log")``);
 - :func:`declutter` draws the figure and hides, per axis, each tick label whose rendered extent
   overlaps a label already kept (decades first), so what is left never overlaps whatever the panel
@@ -22,8 +22,9 @@ PAD_PX = 2.0  # labels closer than this (in pixels) count as touching
 def log_axis(ax, which: str = "x") -> None:
     """Log scale on ``ax``'s ``which`` axis (``"x"`` or ``"y"``) with labels that do not crowd.
 
-    Decades are labelled (``10⁻¹ 10⁰ 10¹``); minor ticks get short plain-number labels (``0.2 0.5 2 5``)
-    only when fewer than two decades are in view, otherwise none. :func:`declutter` removes what
+    Decades are labelled (``10⁻¹ 10⁰ 10¹``); minor ticks get short plain-number labels: at 2 and 5
+    (``0.2 0.5 2 5``) when fewer than two decades are in view, every one (``0.7 0.8 0.9 2``) when the
+    view spans a factor of 4 or less, otherwise none. :func:`declutter` removes what
     still overlaps on a small panel.
     """
     from matplotlib.ticker import LogFormatterSciNotation, LogLocator
@@ -45,8 +46,13 @@ def _MinorFormatter():
     class MinorFormatter(Formatter):
         def __call__(self, x, pos=None):
             lo, hi = sorted(abs(v) for v in self.axis.get_view_interval())
-            if lo <= 0 or hi <= 0 or math.log10(hi / lo) >= 2.0 or x <= 0:
+            if lo <= 0 or hi <= 0 or x <= 0:
                 return ""
+            decades = math.log10(hi / lo)
+            if decades >= 2.0:
+                return ""
+            if decades < 0.6:  # a factor of 4 or less: maybe no decade in view, label every minor tick
+                return f"{x:.3g}"
             mantissa = round(x / 10 ** math.floor(math.log10(x) + 1e-9), 6)
             return f"{x:g}" if mantissa in (2.0, 5.0) else ""
 

@@ -103,7 +103,7 @@ def excess_warning(check: dict) -> str | None:
     return (f"Render noise {100 * noise:.2f} % at {last['spp']} spp is {noise / target:.1f}x its target "
             f"{100 * target:.2f} % (render.noise_fraction = {target / shot:.2g} x the sensor's shot noise "
             f"{100 * shot:.2f} % at the same pixels): the frames carry Monte-Carlo noise a real camera would "
-            f"not have, {added:.0f} % on top of the shot noise. Raise render.samples, or set samples = \"auto\".")
+            f"not have: the total noise is {added:.0f} % above the shot noise alone. Raise render.samples, or set samples = \"auto\".")
 
 
 def figure(check: dict) -> bytes:
