@@ -108,6 +108,11 @@ def test_nucleus_depth_is_the_ray_distance_to_the_surface():
     # level-5 icosphere: facets ~ 0.04 R across, chord sagitta below 0.3 % of R
     np.testing.assert_allclose(depth[inner], exact[inner], atol=3e-3 * R)
     assert np.isinf(depth[b2 > (1.01 * R) ** 2]).all()
+    # inside the render window the same depths (the window only bounds the work)
+    window = (60, 70, 200, 190)
+    cropped = nucleus_depth(V, Fc, cam, np.eye(3), f, n, n, window)
+    np.testing.assert_array_equal(cropped[70:190, 60:200], depth[70:190, 60:200])
+    assert np.isinf(cropped[:70]).all() and np.isinf(cropped[:, 200:]).all()
 
 
 def test_the_coma_in_front_dims_the_nucleus_by_its_optical_depth():
@@ -216,3 +221,13 @@ def test_a_coma_around_a_multiple_system_is_refused(quick_copy):
     assert binary.model.secondaries  # a valid binary without a coma
     with pytest.raises((ProjectError, ValueError), match="coma"):
         binary.with_changes({"coma.enabled": True})
+
+
+def test_the_report_flags_an_optically_thick_coma():
+    from pipeline.render.coma import report_text
+
+    facts = {"coma_share_mean": 0.2, "coma_cost_s_per_frame": 0.4, "coma_cpu_s_per_frame": 0.3}
+    thin = report_text(Coma(enabled=True), {**facts, "coma_tau_max": 0.06})
+    thick = report_text(Coma(enabled=True, afrho="100 m"), {**facts, "coma_tau_max": 0.64})
+    assert "0.4 s per frame" in thin and "WARNING" not in thin
+    assert "WARNING" in thick and "optically thin" in thick
