@@ -217,3 +217,17 @@ def test_render_specs_cover_every_body_and_never_zoom(tmp_path):
                     and box[3] >= min(v1, inst.height), (k, box)
     one = frame_specs(model, a, primary, 4)  # the same frames as one body: zoomed where sub-pixel
     assert any(s.get("zoom") for s in one)
+
+
+def test_names_in_keys_of_a_system(tmp_path):
+    """The primary's name stays cosmetic in the [[bodies]] form; a secondary's labels its products (keyed)."""
+    base = project_text()
+    variants = {"base": base, "primary renamed": base.replace('name = "Didymos (small test)"', 'name = "Other"', 1),
+                "secondary renamed": base.replace('name = "Moon"', 'name = "Other moon"')}
+    found = {}
+    for label, text in variants.items():
+        path = tmp_path / f"{label.replace(' ', '_')}.sispo"
+        path.write_text(text)
+        found[label] = keys(path, tmp_path)
+    assert found["primary renamed"] == found["base"]
+    assert found["secondary renamed"]["scene"] != found["base"]["scene"]

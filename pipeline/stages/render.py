@@ -172,7 +172,8 @@ class RenderStage(Stage):
 
             diameters = frame_arrays(ctx.upstream["scene"])["apparent_diameter_px"]
             system = {"multiple_system": {
-                "bodies": [ctx.model.body.name] + [b.name for b in ctx.model.secondaries],
+                # the secondaries' names (in the keys); the primary's is cosmetic, so not in a product
+                "secondaries": [b.name for b in ctx.model.secondaries],
                 "subpixel_frames": int(np.sum(diameters < SUBPIXEL_PX))}}
         return {
             **system,
