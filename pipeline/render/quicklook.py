@@ -521,7 +521,11 @@ class QuickLookRenderer:
             bodies.append((M, sec["radius"] / self.unit, sec))
         reach = max(np.linalg.norm(M[:3, 3]) + r for M, r, _ in bodies)  # the system's radius about the primary
         dists = [np.linalg.norm(pos - M[:3, 3]) for M, _, _ in bodies]
-        near = max(1e-6, 0.999 * min(d - r for d, (_, r, _) in zip(dists, bodies)))
+        # the near plane at the nearest body's depth along the boresight (an off-axis body is nearer in depth
+        # than in distance), the far plane beyond the farthest
+        boresight = np.asarray(frame.R_body_from_cam, dtype=np.float64)[:, 2]
+        depths = [float((M[:3, 3] - pos) @ boresight) for M, _, _ in bodies]
+        near = max(1e-6, 0.999 * min(z - r for z, (_, r, _) in zip(depths, bodies)))
         far = 1.001 * max(d + r for d, (_, r, _) in zip(dists, bodies))
         mvp = _projection(width * s, height * s, focal_px * s, cx * s, cy * s, near, far) @ _look(frame.R_body_from_cam, pos)
         sun = np.asarray(frame.sun_dir, dtype=np.float64) / np.linalg.norm(frame.sun_dir)
