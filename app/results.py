@@ -88,36 +88,11 @@ def difference(cache, states: dict, k: int, setting: tuple[str, float | None] | 
 
     ``setting`` None: the frame as received (the stage's ``decoded.png``); otherwise that codec setting
     is applied to the composed frame here (as the stage measured it). Returns ``(diff, label)`` or None.
+    See :mod:`app.compression_results`, which also gives the original and decoded pixels.
     """
-    comp, compose = states.get("compress"), states.get("compose")
-    if comp is None or comp.entry is None or compose is None or compose.entry is None:
-        return None
-    sent_entry = item_entry(cache, comp.entry, frame_item(k))
-    ref_entry = item_entry(cache, compose.entry, frame_item(k))
-    if sent_entry is None or ref_entry is None:
-        return None
-    from pipeline.stages.compose import SCIENCE
-    from pipeline.stages.compress import DECODED
+    from .compression_results import difference as _difference
 
-    reference = read_png(ref_entry.file(SCIENCE))
-    if reference is None:
-        return None
-    window = sent_entry.result.get("crop")
-    x0, y0, x1, y1 = window or (0, 0, reference.shape[1], reference.shape[0])
-    if setting is None:
-        received = read_png(sent_entry.file(DECODED))
-        if received is None:
-            return None
-        result = comp.entry.result
-        diff = received.astype(np.int64) - reference.astype(np.int64)
-        return diff[y0:y1, x0:x1], f"{result['codec']} @ {result['level']} (received)"
-    from pipeline.compress.codecs import get_codec
-
-    codec_name, level = setting
-    sent = np.ascontiguousarray(reference[y0:y1, x0:x1])
-    codec = get_codec(codec_name)
-    decoded = codec.decode(codec.encode(sent, level), sent.shape, sent.dtype)
-    return decoded.astype(np.int64) - sent.astype(np.int64), f"{codec_name} @ {level}"
+    return _difference(cache, states, k, setting)
 
 
 def per_frame_metrics(cache, entry) -> list[dict]:
@@ -160,3 +135,24 @@ def largest_error(cache, entry) -> int:
         if e is not None:
             worst = max([worst] + [int(p.get("max_abs_error", 0)) for p in e.result.get("rd", [])])
     return worst
+
+
+def overlay_frame(ctx, k: int, preview=None) -> tuple[np.ndarray, str] | None:
+    """The frame laid over the 3D camera view: ``(image, label)`` or None.
+
+    The render stage's frame ``k`` (Cycles, or the engine the project names) when the render stage has it for the parameters on screen
+    (radiance, asinh-stretched so that a dim limb still shows its outline), else the quick-look
+    preview when it shows frame ``k``.
+    """
+    if ctx is not None and ctx.project is not None and ctx.states:
+        state = ctx.states.get("render")
+        entry = item_entry(ctx.cache, state.entry, frame_item(k)) if state is not None else None
+        if entry is not None:
+            from pipeline.render.images import asinh_stretch
+            from pipeline.stages.render import rendered_frame
+
+            radiance = rendered_frame(entry, ctx.project.model.instrument)[0]
+            return asinh_stretch(radiance), f"rendered frame {k} ({ctx.project.model.render.engine})"
+    if preview is not None and getattr(preview, "shown_frame", -1) == k and preview.last_image is not None:
+        return preview.last_image, f"quick-look of frame {k}"
+    return None
