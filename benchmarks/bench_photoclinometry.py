@@ -2,7 +2,8 @@
 
 Each case is the quick example (780 m body, 20 km fly-by at 1 km/s, navigation knowledge of 10 arcsec
 and 1 km) at a small size that fits 2 shared cores: ``--frames`` frames over 20 s, 320x256 px, 80 mm
-focal length, SGBM dense stereo (the quick example's PatchMatch with 2 sources), lossless PNG, and
+focal length, SGBM dense stereo, meshes decimated to 10000 faces, 12 frames for the refinement (every
+fourth held out), 20000 evaluation samples, lossless PNG, and
 ``reconstruction.refine = "photoclinometry"``. The phase at closest approach is set through
 ``encounter.side = "b_plane_angle"`` (the angle solved from the scene's minimum phase); textures:
 ``smooth`` (procedural body, no albedo texture), ``albedo`` (procedural, albedo_variation 0.3) and
@@ -54,7 +55,8 @@ def _project(folder: Path, frames: int, changes: dict) -> Path:
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / "bench.sispo"
     base.with_changes({"sampling.frames": frames, "sampling.duration": "20 s", "instrument.focal_length": "80 mm",
-                       "compression.rd": [], "reconstruction.dense": "sgbm",
+                       "compression.rd": [], "reconstruction.dense": "sgbm", "reconstruction.mesh_max_faces": 10000,
+                       "reconstruction.refine_frames": 12, "evaluation.sample_points": 20000,
                        "reconstruction.refine": "photoclinometry", "output.dir": "out", **changes}).save(path)
     return path
 
