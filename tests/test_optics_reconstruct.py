@@ -85,3 +85,54 @@ def test_undistorted_frames_for_dense_stereo_are_the_pinhole_frames(tmp_path):
     assert err.max() <= 0.1  # 8-bit quantisation on top of the 0.05 px resampling check
     with pytest.raises(ValueError, match="only OPENCV"):
         undistort_folder(folder, tmp_path / "x", "RADIAL", [1.0] * 6)
+
+
+def synthetic_model(k_true, noise_px: float, seed: int = 0, n_img: int = 8, n_pts: int = 400):
+    """Points filling a 480x384 field seen from 8 translated cameras; keypoints projected through COLMAP's own
+    OPENCV camera with ``k_true`` (+ Gaussian noise), the model's camera starting at zero distortion."""
+    import pycolmap
+
+    rng = np.random.default_rng(seed)
+    w, h, f = 480, 384, 870.0
+    true = pycolmap.Camera(model="OPENCV", width=w, height=h, params=[f, f, 240, 192, *k_true])
+    rec = pycolmap.Reconstruction()
+    rec.add_camera_with_trivial_rig(pycolmap.Camera(model="OPENCV", width=w, height=h,
+                                                    params=[f, f, 240, 192, 0, 0, 0, 0], camera_id=1))
+    pts = rng.uniform([-3, -2.5, 8], [3, 2.5, 12], (n_pts, 3))
+    centres = [np.array([0.4 * (i - n_img / 2), 0.1 * i, 0.0]) for i in range(n_img)]
+
+    def inside(uv):
+        return (uv[:, 0] > 0) & (uv[:, 0] < w) & (uv[:, 1] > 0) & (uv[:, 1] < h)
+
+    pts = pts[np.sum([inside(true.img_from_cam(pts - c)) for c in centres], axis=0) >= 3]
+    ids = np.array([rec.add_point3D(p, pycolmap.Track()) for p in pts])
+    for i, c in enumerate(centres):
+        uv = true.img_from_cam(pts - c)
+        ok = inside(uv)
+        image = pycolmap.Image(name=f"f{i:04d}.png", keypoints=uv[ok] + rng.normal(0, noise_px, uv[ok].shape),
+                               camera_id=1, image_id=i + 1)
+        rec.add_image_with_trivial_frame(image, pycolmap.Rigid3d(pycolmap.Rotation3d(np.array([0.0, 0, 0, 1])), -c))
+        for j, pid in enumerate(ids[ok]):
+            rec.add_observation(int(pid), pycolmap.TrackElement(i + 1, j))
+    return rec
+
+
+@pytest.mark.parametrize("noise_px, tol_k1", [(0.0, 1e-3), (0.5, 0.10)])
+def test_bundle_adjustment_estimates_the_distortion_only_when_asked(noise_px, tol_k1):
+    """The mappers' options (``incremental_options(refine_distortion=...)``) drive COLMAP's bundle
+    adjustment: asked, it recovers k1 = -0.4 from zero (to 1e-3 noise-free, within 10 % with 0.5 px keypoint
+    noise: measured 6.3 %, 366 points; k2 is poorly determined); not asked, the coefficients stay zero."""
+    import pycolmap
+
+    from pipeline.reconstruct.sfm import incremental_options
+
+    k_true = [-0.4, 0.1, 2e-4, -1e-4]
+    for refine in (False, True):
+        rec = synthetic_model(k_true, noise_px)
+        pycolmap.bundle_adjustment(rec, incremental_options(0, refine_distortion=refine).get_global_bundle_adjustment())
+        k = np.array(rec.cameras[1].params)[4:]
+        if refine:
+            assert abs(k[0] - k_true[0]) <= tol_k1 * (1 if noise_px == 0 else abs(k_true[0])), k
+            assert rec.compute_mean_reprojection_error() < max(0.01, 1.2 * noise_px)
+        else:
+            assert np.all(k == 0.0)
