@@ -29,8 +29,9 @@ from .document import ProjectDocument
 from .file_actions import EXAMPLES, FileActions, settings
 from .forms import ProjectForms
 from .jobs_panel import JobsPanel
-from .tab_analysis import PerformanceTab, ReconstructionTab, StudyTab
+from .tab_analysis import PerformanceTab, StudyTab
 from .tab_frames import CompressionTab, FramesTab
+from .tab_reconstruction import ReconstructionTab
 from .timeline import Timeline
 
 AUTOSAVE_MS = 30_000

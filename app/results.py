@@ -156,3 +156,115 @@ def overlay_frame(ctx, k: int, preview=None) -> tuple[np.ndarray, str] | None:
     if preview is not None and getattr(preview, "shown_frame", -1) == k and preview.last_image is not None:
         return preview.last_image, f"quick-look of frame {k}"
     return None
+
+
+# --- Reconstruction tab -------------------------------------------------------------------------------
+
+def reconstruction_models(rec_result: dict, ev_result: dict | None, cfg) -> list[dict]:
+    """The reconstructed candidates the tab can show, the chosen one first.
+
+    Each: ``name``, ``kind`` (sfm / navigation / reference), ``chosen``, ``rejected`` (reason or ''),
+    ``exact`` (its cameras are the simulated poses, not estimated), ``folder`` and ``label`` (for the
+    model switcher). Only candidates that produced a model (status ok) are listed.
+    """
+    from pipeline.reconstruct.mappers import MAPPERS
+
+    chosen = rec_result.get("chosen")
+    rejected = ((ev_result or {}).get("choice") or {}).get("rejected") or {}
+    out = []
+    for cand in rec_result.get("candidates", []):
+        if cand.get("status") != "ok":
+            continue
+        name = cand["name"]
+        try:
+            exact = bool(MAPPERS.get(name).exact_poses(cfg))
+        except KeyError:  # a mapper of another version: say nothing it cannot know
+            exact = False
+        state = "chosen" if name == chosen else (f"rejected: {rejected[name]}" if name in rejected else "candidate")
+        label = f"{name} ({cand.get('kind', 'sfm')}, {state}; {cand.get('registered', 0)} cameras, " \
+                f"{cand.get('points', 0)} points)"
+        out.append({"name": name, "kind": cand.get("kind", "sfm"), "chosen": name == chosen,
+                    "rejected": rejected.get(name, ""), "exact": exact, "folder": cand.get("folder", ""),
+                    "label": label})
+    out.sort(key=lambda m: not m["chosen"])
+    return out
+
+
+def model_caption(model: dict, rec_result: dict, ev_result: dict | None, cfg) -> str:
+    """One line saying what the tab shows: model, its score, mapper kind, dense method and mesher."""
+    scored = (ev_result or {}).get("scored_model")
+    if model["chosen"]:
+        what = f"the chosen model <b>{model['name']}</b>"
+        if scored:
+            what += f", scored as <b>{scored}</b>"
+    else:
+        what = f"candidate <b>{model['name']}</b> (not the chosen one"
+        what += f": rejected, {model['rejected']})" if model["rejected"] else ")"
+    poses = {"reference": "exact simulated poses, not estimated" if model["exact"] else "perturbed simulated poses",
+             "navigation": "poses from the navigation knowledge, refined by bundle adjustment",
+             "sfm": "poses estimated by SfM"}.get(model["kind"], model["kind"])
+    surface = (f"dense: {cfg.dense}, mesh: {cfg.mesh} of the chosen model" if model["chosen"]
+               else "sparse points only (dense stereo and the mesh are made for the chosen model)")
+    return f"Showing {what}; mapper kind {model['kind']} ({poses}); {surface}."
+
+
+def placed_model(rec_entry, ev_result: dict | None, model: dict) -> dict | None:
+    """A candidate's points and cameras in the body frame by its mission placement, beside the true cameras.
+
+    Returns ``points`` (m, 3), ``centres`` (n, 3) reconstructed, ``true_centres`` (n, 3), ``frames`` (n,),
+    ``placement`` (text) and ``per_frame`` camera errors (from evaluate), or None without the files.
+    """
+    from pipeline.evaluate.align import apply
+    from pipeline.stages.reconstruct import MODEL
+
+    path = rec_entry.file(model["folder"]) / MODEL if model["folder"] else None
+    scored = ((ev_result or {}).get("candidates") or {}).get(model["name"])
+    if path is None or not path.is_file() or scored is None:
+        return None
+    arrays = np.load(path)
+    al = scored["alignment"]
+    s, A, T = float(al["scale"]), np.asarray(al["rotation"], float), np.asarray(al["translation_m"], float)
+    return {"points": apply(s, A, T, arrays["points"]), "centres": apply(s, A, T, arrays["centres"]),
+            "frames": np.asarray(arrays["frames"]), "names": [str(n) for n in arrays["names"]],
+            "placement": al.get("placement", ""), "per_frame": (scored.get("cameras") or {}).get("per_frame") or []}
+
+
+def frame_matches(rec_entry, rec_result: dict, model: dict) -> list[dict]:
+    """Per frame: SIFT keypoints, whether the model registered it, and its observations of 3D points
+    (the matches that survived geometric verification and triangulation: the model's inliers)."""
+    import pycolmap
+
+    keypoints = rec_result.get("keypoints") or {}
+    folder = rec_entry.file(model["folder"]) if model["folder"] else None
+    seen: dict[str, tuple[int, int]] = {}
+    if folder is not None and (folder / "images.bin").is_file():
+        rec = pycolmap.Reconstruction(str(folder))
+        for image in rec.images.values():
+            stem = image.name.rsplit(".", 1)[0]
+            seen[stem] = (int(image.num_points3D), int(len(image.points2D)))
+    rows = []
+    for name in sorted(set(keypoints) | set(seen)):
+        obs, pts2d = seen.get(name, (0, 0))
+        rows.append({"frame": name, "keypoints": int(keypoints.get(name, pts2d)), "registered": name in seen,
+                     "observations": obs})
+    return rows
+
+
+def pair_matches(rec_entry, model: dict, a: str, b: str) -> tuple[np.ndarray, np.ndarray]:
+    """Pixel positions (k, 2) in frames ``a`` and ``b`` of the 3D points both observe (the model's tracks).
+
+    The COLMAP database is not kept with the results, so these are the verified, triangulated matches.
+    """
+    import pycolmap
+
+    rec = pycolmap.Reconstruction(str(rec_entry.file(model["folder"])))
+    by_name = {img.name.rsplit(".", 1)[0]: img for img in rec.images.values()}
+    if a not in by_name or b not in by_name:
+        return np.zeros((0, 2)), np.zeros((0, 2))
+
+    def observed(image) -> dict[int, np.ndarray]:
+        return {int(p.point3D_id): np.asarray(p.xy, float) for p in image.points2D if p.has_point3D()}
+
+    pa, pb = observed(by_name[a]), observed(by_name[b])
+    shared = sorted(set(pa) & set(pb))
+    return (np.array([pa[i] for i in shared]).reshape(-1, 2), np.array([pb[i] for i in shared]).reshape(-1, 2))

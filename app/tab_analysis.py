@@ -1,4 +1,4 @@
-"""Reconstruction, Performance and Study result tabs."""
+"""Performance and Study result tabs, and helpers the Reconstruction tab (app/tab_reconstruction.py) shares."""
 
 from __future__ import annotations
 
@@ -32,113 +32,6 @@ def load_ply(path, scalars: tuple[str, ...]):
     mesh = ply_mesh(path)
     name = next((s for s in scalars if s in mesh.point_data), None)
     return mesh, name
-
-
-class ReconstructionTab(QWidget):
-    """Reconstructed mesh coloured by error against the truth, completeness view, metrics and camera errors."""
-
-    title = "Reconstruction"
-
-    def __init__(self, parent=None):
-        super().__init__(parent)
-        self.note = QLabel("")
-        self.note.setWordWrap(True)
-        self.view_choice = QComboBox()
-        self.view_choice.addItems(["error of the reconstruction", "completeness of the truth"])
-        self.metrics = QTableWidget()
-        self.metrics.setSortingEnabled(True)
-        self.cameras = QTableWidget()
-        self.cameras.setSortingEnabled(True)
-        self._host = QWidget()
-        self._host_layout = QVBoxLayout(self._host)
-        self._host_layout.setContentsMargins(0, 0, 0, 0)
-        self.plotter = None  # made on first result (a second VTK window costs start-up time)
-        tables = QSplitter(Qt.Vertical)
-        tables.addWidget(self.metrics)
-        tables.addWidget(self.cameras)
-        split = QSplitter(Qt.Horizontal)
-        split.addWidget(self._host)
-        split.addWidget(tables)
-        split.setSizes([600, 400])
-        top = QHBoxLayout()
-        top.addWidget(self.view_choice)
-        top.addWidget(self.note, 1)
-        layout = QVBoxLayout(self)
-        layout.addLayout(top)
-        layout.addWidget(split, 1)
-        self.view_choice.currentIndexChanged.connect(lambda _: self._draw())
-        self._ctx = None
-        self.filled = False
-        self.shown_scalar = None
-
-    def update_results(self, ctx) -> None:
-        """Show the evaluate/reconstruct results of the current parameters, or say why there are none."""
-        self._ctx = ctx
-        notes = [n for n in (stage_note(ctx, "reconstruct"), stage_note(ctx, "evaluate")) if n]
-        rec = ctx.states.get("reconstruct") if ctx.states else None
-        ev = ctx.states.get("evaluate") if ctx.states else None
-        rows = []
-        if ev is not None and ev.entry is not None:
-            r = ev.entry.result or {}
-            rows += score_rows(r)
-            rows += [[k, v] for k, v in (r.get("metrics") or {}).items()]
-            rows += [[k, r[k]] for k in ("radius_m", "tau_m") if k in r]
-            cams = r.get("cameras") or {}
-            per = cams.get("per_frame") or []
-            headers = sorted({k for row in per for k in row}) if per and isinstance(per[0], dict) else []
-            fill_table(self.cameras, headers, [[row.get(h) for h in headers] for row in per])
-            rows += [[f"cameras.{k}", v] for k, v in cams.items() if isinstance(v, (int, float))]
-        else:
-            fill_table(self.cameras, [], [])
-        if rec is not None and rec.entry is not None:
-            r = rec.entry.result or {}
-            rows += [[f"reconstruct.{k}", v] for k, v in r.items() if isinstance(v, (int, float, str))]
-            rows += [["diagnosis", d] for d in r.get("diagnoses", [])]
-            rows += [[f"time.{k} [s]", v] for k, v in (r.get("timings_s") or {}).items()]
-        fill_table(self.metrics, ["quantity", "value"], rows)
-        self.note.setText("; ".join(notes) if notes else "")
-        self.filled = bool(rows)
-        self._draw()
-
-    def _draw(self) -> None:
-        ctx = self._ctx
-        ev = ctx.states.get("evaluate") if ctx and ctx.states else None
-        if ev is None or ev.entry is None:
-            if self.plotter is not None:
-                self.plotter.clear()
-            return
-        from pipeline.stages.evaluate import RECON_ERROR, TRUTH_COMPLETENESS
-
-        which = self.view_choice.currentIndex()
-        name, scalars = ((RECON_ERROR, ("error_m",)) if which == 0 else
-                         (TRUTH_COMPLETENESS, ("distance_m", "covered")))
-        loaded = load_ply(ev.entry.file(name), scalars)
-        if self.plotter is None:
-            from pyvistaqt import QtInteractor
-
-            self.plotter = QtInteractor(self._host, multi_samples=0)
-            self.plotter.disable_anti_aliasing()
-            self._host_layout.addWidget(self.plotter.interactor)
-        p = self.plotter
-        p.clear()
-        self.shown_scalar = None if loaded is None else loaded[1]
-        if loaded is None:
-            p.add_text(f"{name} missing", font_size=10)
-        else:
-            mesh, scalar = loaded
-            truth = load_ply(ev.entry.file(TRUTH_COMPLETENESS), ()) if which == 0 else None
-            if truth is not None:  # the truth as a faint overlay behind the reconstruction
-                p.add_mesh(truth[0], color="#dddddd", opacity=0.15)
-            kwargs = {"scalars": scalar, "cmap": "coolwarm" if scalar == "error_m" else "viridis",
-                      "scalar_bar_args": {"title": f"{scalar} [m]" if scalar != "covered" else "covered"}} if scalar else {}
-            if scalar == "error_m":
-                import numpy as np
-
-                limit = float(np.nanpercentile(np.abs(mesh.point_data[scalar]), 98)) or 1.0
-                kwargs["clim"] = (-limit, limit)
-            p.add_mesh(mesh, **kwargs) if mesh.n_cells else p.add_points(mesh, **kwargs)
-        p.reset_camera()
-        p.render()
 
 
 SCORE_KEYS = (("accuracy_median_m", "accuracy median [m]"), ("accuracy_p95_m", "accuracy p95 [m]"),

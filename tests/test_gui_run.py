@@ -95,6 +95,25 @@ def test_run_fills_every_result_tab(qtbot, quick_copy, monkeypatch, tmp_path):
     recon.view_choice.setCurrentIndex(1)  # completeness view of the truth
     assert recon.shown_scalar == "distance_m"
     save_shot(win, "tab_reconstruction_completeness")
+    # which model is shown, the switcher, sparse points with both sets of cameras, matches, exact poses labelled
+    from app.tab_reconstruction import EXACT
+
+    names = [m["name"] for m in recon._models]
+    assert recon.model_choice.count() == len(names) >= 2 and recon._models[0]["chosen"]
+    assert recon.shown.text().startswith(f"Showing the chosen model <b>{names[0]}</b>") and "mapper kind" in \
+        recon.shown.text() and "dense: patchmatch" in recon.shown.text()
+    recon.view_choice.setCurrentIndex(2)
+    assert recon.drawn_counts["points"] > 50 and recon.drawn_counts["cameras"] == recon.drawn_counts["true_cameras"]
+    recon.side.setCurrentIndex(2)  # matches per frame and for a pair
+    assert recon.matches.rowCount() == 20 and recon.shown_pair is not None and len(recon.shown_pair[0]) > 10
+    save_shot(win, "tab_reconstruction_sparse", readme=True)
+    exact = next(i for i, m in enumerate(recon._models) if m["exact"])  # known_poses without pose errors
+    recon.model_choice.setCurrentIndex(exact)
+    assert recon.shown_model == names[exact] and recon.view_choice.currentIndex() == 2
+    recon.side.setCurrentIndex(1)
+    headers = [recon.cameras.horizontalHeaderItem(c).text() for c in range(recon.cameras.columnCount())]
+    assert EXACT in recon.camera_note.text() and all(EXACT in h for h in headers[1:])
+    save_shot(win, "tab_reconstruction_exact_poses", readme=True)
     assert study.table.rowCount() == 1
 
     out = tmp_path / "exported"
