@@ -99,6 +99,7 @@ def secondary_fluxes(path, out, cache_dir):
     entry = Cache(cache_dir).get(key)
     fluxes, pixels, primary = [], [], []
     secondary_fluxes.index = {}  # the last run's body-number frames, by frame name
+    secondary_fluxes.primary_flux = []  # ... and the primary's summed radiance per frame
     for name in sorted(entry.item_names()):
         item = entry.item(name)
         radiance, _ = full_frame(item.file("frame.exr"), item.result, w, h)
@@ -107,6 +108,7 @@ def secondary_fluxes(path, out, cache_dir):
         fluxes.append(float(radiance[index == 2].sum()))
         pixels.append(int((index == 2).sum()))
         primary.append(int((index == 1).sum()))
+        secondary_fluxes.primary_flux.append(float(radiance[index == 1].sum()))
     return np.array(fluxes), np.array(pixels), np.array(primary)
 
 
@@ -151,3 +153,26 @@ def test_eclipse_darkens_the_secondary_quicklook(tmp_path):
 def test_eclipse_darkens_the_secondary_cycles(tmp_path):
     path, event = predicted(tmp_path, engine="cycles")
     check_eclipse(*secondary_fluxes(path, tmp_path / "out", tmp_path / "cache"), event)
+
+
+@pytest.mark.slow
+def test_cycles_gives_each_body_its_own_albedo(tmp_path):
+    """The worker builds one material per body: the secondary at twice the albedo is twice as bright (the
+    Lommel-Seeliger factor is linear in it), the primary unchanged (same seed: the same samples)."""
+    path, event = predicted(tmp_path, engine="cycles")
+    text = path.read_text()
+    times = text.split("times = [")[1].split("]")[0].split(", ")
+    quarter = times[-1]  # a quarter period after the eclipse: the moon beside the primary, fully lit
+    text = text.replace("times = [" + ", ".join(times) + "]", f"times = [{quarter}]").replace(
+        f"frames = {len(times)}", "frames = 1")
+    fluxes = {}
+    for albedo in ("0.15", "0.3"):
+        folder = tmp_path / albedo
+        folder.mkdir()
+        p = folder / "p.sispo"
+        p.write_text(text.replace('seed = 11\nalbedo = 0.15', f'seed = 11\nalbedo = {albedo}'))
+        secondary, _, primary_px = secondary_fluxes(p, folder / "out", folder / "cache")
+        fluxes[albedo] = secondary[0], secondary_fluxes.primary_flux[0]
+    assert fluxes["0.3"][0] == pytest.approx(2.0 * fluxes["0.15"][0], rel=0.05)
+    # the primary: only the light the brighter moon reflects onto it changes (one bounce; ~1e-3 here)
+    assert fluxes["0.3"][1] == pytest.approx(fluxes["0.15"][1], rel=0.01)
