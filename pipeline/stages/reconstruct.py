@@ -321,11 +321,18 @@ class ReconstructStage(Stage):
             R_known = scene["R_cam_from_body"]
         sun_cam = {name: R_known[int(name[1:])] @ scene["sun_dir_body"][int(name[1:])] for name in frames}
         ctx.progress.message(self.name, refiner.title)
-        verts, scalars, facts = refiner.refine(
-            np.asarray(mesh.vertices, float), np.asarray(mesh.faces), arrays, frames, sun_cam, intr,
-            ctx.model.reconstruction, ctx.model.body, ctx.token, lambda text: ctx.progress.message(self.name, text),
-            dark_level=float(ctx.model.sensor.bias), saturation=float(2 ** ctx.model.instrument.bit_depth - 1),
-            stereo_points=self._stereo_points(folder, arrays))
+        try:
+            verts, scalars, facts = refiner.refine(
+                np.asarray(mesh.vertices, float), np.asarray(mesh.faces), arrays, frames, sun_cam, intr,
+                ctx.model.reconstruction, ctx.model.body, ctx.token, lambda text: ctx.progress.message(self.name, text),
+                dark_level=float(ctx.model.sensor.bias), saturation=float(2 ** ctx.model.instrument.bit_depth - 1),
+                stereo_points=self._stereo_points(folder, arrays))
+        except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
+            # the stereo mesh is a complete product: keep it, and say in the result and the report why the
+            # refinement is missing (measured once in the benchmark: non-finite residuals on the Steins model)
+            verts, scalars = None, {}
+            facts = {"accepted": False, "note": f"{refiner.title} failed ({type(exc).__name__}: {exc}); the stereo "
+                                                "mesh is kept"}
         if verts is not None:
             surface.write_scalar_ply(folder / MESH_REFINED, verts, scalars=scalars, faces=np.asarray(mesh.faces))
             facts["file"] = MESH_REFINED
