@@ -37,6 +37,10 @@ class ReconstructionTab(QWidget):
         self.model_choice.setSizeAdjustPolicy(QComboBox.AdjustToContents)
         self.view_choice = QComboBox()
         self.view_choice.addItems(VIEWS)
+        self.fit_choice = QComboBox()
+        self.fit_choice.addItems(["fit: body and cameras", "fit: body"])
+        self.fit_choice.setToolTip("the sparse view: the whole arc of cameras, or the body's points close up "
+                                   "(seen from the mean camera direction)")
         self.metrics = QTableWidget()
         self.metrics.setSortingEnabled(True)
         self.camera_note = QLabel("")
@@ -93,12 +97,14 @@ class ReconstructionTab(QWidget):
         top.addWidget(QLabel("model"))
         top.addWidget(self.model_choice)
         top.addWidget(self.view_choice)
+        top.addWidget(self.fit_choice)
         top.addWidget(self.note, 1)
         layout = QVBoxLayout(self)
         layout.addLayout(top)
         layout.addWidget(self.shown)
         layout.addWidget(split, 1)
         self.view_choice.currentIndexChanged.connect(lambda _: self._draw())
+        self.fit_choice.currentIndexChanged.connect(lambda _: self._draw())
         self.model_choice.currentIndexChanged.connect(lambda _: self._model_changed())
         self.pair_a.currentIndexChanged.connect(lambda _: self._draw_pair())
         self.pair_b.currentIndexChanged.connect(lambda _: self._draw_pair())
@@ -270,11 +276,19 @@ class ReconstructionTab(QWidget):
         p.clear()
         self.drawn_counts = {}
         which = self.view_choice.currentIndex()
+        self.fit_choice.setEnabled(which == 2)
         if which == 2:
-            self._draw_sparse(p, rec, ev)
+            body = self._draw_sparse(p, rec, ev)
         else:
             self._draw_surface(p, ev, which)
-        p.reset_camera()
+            body = None
+        if body is not None and self.fit_choice.currentIndex() == 1:
+            centre, radius, direction = body
+            p.reset_camera(bounds=tuple(np.ravel([[c - 1.5 * radius, c + 1.5 * radius] for c in centre])))
+            p.camera.focal_point = tuple(centre)
+            p.camera.position = tuple(centre + direction * 8 * radius)
+        else:
+            p.reset_camera()
         p.render()
 
     def _draw_surface(self, p, ev, which: int) -> None:
@@ -297,8 +311,11 @@ class ReconstructionTab(QWidget):
             kwargs["clim"] = (-limit, limit)
         p.add_mesh(mesh, **kwargs) if mesh.n_cells else p.add_points(mesh, **kwargs)
 
-    def _draw_sparse(self, p, rec, ev) -> None:
-        """The model's points and cameras placed in the body frame, the true cameras and the truth."""
+    def _draw_sparse(self, p, rec, ev):
+        """The model's points and cameras placed in the body frame, the true cameras and the truth.
+
+        Returns (centre, radius, unit direction towards the cameras) of the body for the close-up fit, or None.
+        """
         import pyvista as pv
 
         from pipeline.stages.evaluate import TRUTH_COMPLETENESS
@@ -308,7 +325,7 @@ class ReconstructionTab(QWidget):
         placed = results.placed_model(rec, ev.result, model) if model is not None else None
         if placed is None:
             p.add_text("this model was not evaluated", font_size=10)
-            return
+            return None
         truth = load_ply(ev.file(TRUTH_COMPLETENESS), ())
         if truth is not None:
             p.add_mesh(truth[0], color="#dddddd", opacity=0.25)
@@ -331,3 +348,8 @@ class ReconstructionTab(QWidget):
             p.add_mesh(pv.line_segments_from_points(segments), color="#9e9e9e", line_width=1)
             self.drawn_counts["true_cameras"] = len(true_centres)
         p.add_legend(bcolor=(0.1, 0.1, 0.1), face="rectangle", size=(0.34, 0.12), loc="upper left")
+        pts = placed["points"] if truth is None else np.asarray(truth[0].points)
+        centre = np.median(pts, axis=0) if truth is None else pts.mean(axis=0)
+        radius = float(np.percentile(np.linalg.norm(pts - centre, axis=1), 95)) or 1.0
+        direction = placed["centres"].mean(axis=0) - centre
+        return centre, radius, direction / max(float(np.linalg.norm(direction)), 1e-30)

@@ -107,6 +107,10 @@ def test_run_fills_every_result_tab(qtbot, quick_copy, monkeypatch, tmp_path):
     recon.side.setCurrentIndex(2)  # matches per frame and for a pair
     assert recon.matches.rowCount() == 20 and recon.shown_pair is not None and len(recon.shown_pair[0]) > 10
     save_shot(win, "tab_reconstruction_sparse", readme=True)
+    recon.fit_choice.setCurrentIndex(1)  # the body's points close up (the cameras are 20 km away)
+    assert np.linalg.norm(recon.plotter.camera.position) < 5000.0
+    save_shot(win, "tab_reconstruction_sparse_body", readme=True)
+    recon.fit_choice.setCurrentIndex(0)
     exact = next(i for i, m in enumerate(recon._models) if m["exact"])  # known_poses without pose errors
     recon.model_choice.setCurrentIndex(exact)
     assert recon.shown_model == names[exact] and recon.view_choice.currentIndex() == 2
