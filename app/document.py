@@ -100,10 +100,34 @@ class ProjectDocument:
         """True when an undone edit can be redone."""
         return bool(self._redo)
 
+    def primary_index(self) -> int | None:
+        """Index of the primary in ``[[bodies]]`` when no ``[body]`` table is written, else None."""
+        raw = self.project.raw
+        bodies = raw.get("bodies")
+        if "body" in raw or not isinstance(bodies, list):
+            return None
+        return next((k for k, e in enumerate(bodies) if isinstance(e, dict) and e.get("role") == "primary"), None)
+
+    def resolve(self, dotted: str) -> str:
+        """Where a field is written: ``body.x`` is ``bodies.<k>.x`` when [[bodies]] holds the primary.
+
+        The Body page edits the primary whichever way the file gives it; writing a ``[body]`` table
+        beside a primary in [[bodies]] would be refused ("give the primary once").
+        """
+        head, _, rest = dotted.partition(".")
+        k = self.primary_index() if head == "body" else None
+        return f"bodies.{k}.{rest}" if k is not None and rest else dotted
+
     def value(self, dotted: str, default: Any = None) -> Any:
-        """The value of a field as written (``default`` when the file leaves it out)."""
+        """The value of a field as written (``default`` when the file leaves it out).
+
+        A number indexes an array of tables (``bodies.1.orbit.a``); ``body.*`` reads the primary.
+        """
         node: Any = self.project.raw
-        for part in dotted.split("."):
+        for part in self.resolve(dotted).split("."):
+            if isinstance(node, list) and part.isdigit() and int(part) < len(node):
+                node = node[int(part)]
+                continue
             if not isinstance(node, dict) or part not in node:
                 return default
             node = node[part]
@@ -112,11 +136,15 @@ class ProjectDocument:
     def edit(self, changes: dict[str, Any], label: str = "") -> list[str]:
         """Apply dotted-path changes (``DELETE`` removes a field); returns the changed paths.
 
+        ``bodies.<i>.field`` edits one table of [[bodies]], ``bodies.<len>`` appends one, ``bodies.<i>``
+        with ``DELETE`` removes one; ``body.*`` goes to the primary wherever it is written.
+
         Raises
         ------
         ProjectError
             When the result does not validate; the document is unchanged.
         """
+        changes = {self.resolve(k): v for k, v in changes.items()}
         changed = [dotted for dotted, value in changes.items()
                    if (before := self.value(dotted, DELETE)) is DELETE or value is DELETE or before != value]
         if not changed:

@@ -10,13 +10,14 @@ it does not validate.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 from PySide6.QtCore import Qt, QUrl, Signal
 from PySide6.QtGui import QDesktopServices
 from PySide6.QtWidgets import (QCheckBox, QComboBox, QFormLayout, QGroupBox, QHBoxLayout, QLabel, QLineEdit,
-                               QListView, QListWidget, QListWidgetItem, QScrollArea, QStackedWidget, QVBoxLayout,
-                               QWidget)
+                               QListView, QListWidget, QListWidgetItem, QPushButton, QScrollArea, QStackedWidget,
+                               QVBoxLayout, QWidget)
 
 from pipeline.project.schema import SECTIONS, ProjectModel
 
@@ -203,9 +204,10 @@ class ProjectForms(QWidget):
         self.sections.currentRowChanged.connect(self.pages.setCurrentIndex)
         self.editors: dict[str, FieldEditor] = {}
         self.labels: dict[str, QLabel] = {}
+        self.lists: dict[str, TableListForm] = {}
         for section in SECTIONS:
             # Optional sections ([orbit], [encounter]: fly-by scenes only) have their model inside the Optional;
-            # a list of tables ([[bodies]]) has one TOML value editor for the whole array and its item fields' help
+            # a list of tables ([[bodies]]) gets a list of its tables and the selected one's generated fields
             info = ProjectModel.model_fields[section]
             model = _unwrap_optional(info.annotation)[0]
             item = list_item_model(model)
@@ -222,6 +224,8 @@ class ProjectForms(QWidget):
             form.addRow(head)
             if item is not None:
                 self._add_list_section(form, section, info, item)
+            elif section == "body" and "bodies" in ProjectModel.model_fields:
+                self._add_body_page(form, model)
             else:
                 self._add_fields(form, describe_section(model, section))
             scroll = QScrollArea()
@@ -263,23 +267,30 @@ class ProjectForms(QWidget):
         return self.pages.widget(index)
 
     def _add_list_section(self, form: QFormLayout, section: str, info, item) -> None:
-        """A section that is an array of tables: one editor for the array, then what each table may hold."""
-        spec = FieldSpec(section, "value", description=info.description or "", title=info.title or "",
-                         default=None, required=info.is_required())
-        editor = FieldEditor(spec)
-        editor.edited.connect(self.edited)
-        self.editors[section] = editor
-        label = QLabel(spec.label + (" *" if spec.required else ""))
-        label.setToolTip(spec.tooltip())
-        form.addRow(label, editor)
-        lines = [f"<b>each [[{section}]] table:</b>"]
-        for child in describe_section(item, section):
-            unit = f" [{child.display_unit}]" if child.dimension else ""
-            lines.append(f"{child.label}{unit} (<code>{child.name}</code>): {child.help}")
-        rows = QLabel("<br>".join(lines))
-        rows.setWordWrap(True)
-        rows.setStyleSheet("color: #555;")
-        form.addRow(rows)
+        """A section that is an array of tables: the list of its tables and the selected table's fields."""
+        table = TableListForm(section, item, info)
+        table.edited.connect(self.edited)
+        self.lists[section] = table
+        form.addRow(table)
+
+    def _add_body_page(self, form: QFormLayout, model) -> None:
+        """The Body page: the system's bodies ([body] or [[bodies]]), then the selected body's fields.
+
+        The primary's fields are the generated ``body.*`` editors (the document writes them to the
+        primary wherever the file gives it); a secondary's are the generated ``[[bodies]]`` table's.
+        """
+        info = ProjectModel.model_fields["bodies"]
+        table = TableListForm("bodies", list_item_model(info.annotation), info)
+        table.edited.connect(self.edited)
+        self.lists["bodies"] = table
+        form.addRow(table)
+        primary = QWidget()
+        inner = QFormLayout(primary)
+        inner.setContentsMargins(0, 0, 0, 0)
+        inner.setFieldGrowthPolicy(QFormLayout.AllNonFixedFieldsGrow)
+        self._add_fields(inner, describe_section(model, "body"))
+        table.set_primary_page(primary)
+        form.addRow(primary)
 
     def _add_fields(self, form: QFormLayout, specs: list[FieldSpec]) -> None:
         for spec in specs:
@@ -304,11 +315,213 @@ class ProjectForms(QWidget):
         for path, editor in self.editors.items():
             editor.set_value(document.value(path))
             editor.set_error("")
+        for table in self.lists.values():
+            table.load(document)
 
     def show_error(self, path: str, message: str, field: str = "") -> None:
         """Show a validation message on the edited field (and on the field it names, when another)."""
         for target in dict.fromkeys(p for p in (path, field) if p in self.editors):
             self.editors[target].set_error(message)
+        for table in self.lists.values():
+            table.show_error(path, message, field)
+
+    def clear_errors(self) -> None:
+        """Remove every validation message."""
+        for editor in self.editors.values():
+            editor.set_error("")
+        for table in self.lists.values():
+            table.clear_errors()
+
+
+def _add_table_fields(form: QFormLayout, specs, editors: dict, groups: dict, prefix: str) -> None:
+    """Generated rows of one table's fields (nested tables as groups), editors keyed by path in the table."""
+    for spec in specs:
+        rel = spec.path[len(prefix) + 1:]
+        if spec.kind == "section":
+            group = QGroupBox(f"{spec.label} ({spec.path})")
+            group.setToolTip(spec.tooltip())
+            inner = QFormLayout(group)
+            _add_table_fields(inner, list(spec.children), editors, groups, prefix)
+            form.addRow(group)
+            groups[rel] = group
+            continue
+        editor = FieldEditor(spec)
+        editors[rel] = editor
+        label = QLabel(spec.label + (" *" if spec.required else ""))
+        label.setToolTip(spec.tooltip())
+        label.setBuddy(editor.input)
+        form.addRow(label, editor)
+
+
+class TableListForm(QWidget):
+    """The bodies of a system: their list (primary + ``[[bodies]]`` secondaries), Add/Remove, and the
+    selected one's fields.
+
+    A secondary's fields are generated from the ``[[bodies]]`` table's schema model like every other
+    section's (titles, units, degrees for angles, tooltips, docs links; its ``orbit`` sub-table as a
+    group); an edit of table ``i`` is sent as ``edited("bodies.<i>.<field>", value)``, Add as
+    ``edited("bodies.<len>", table)`` (``edited("bodies", [table])`` for the first secondary of a
+    [body] project) and Remove as ``edited("bodies.<i>", DELETE)``, so that the document validates them
+    like any edit. The primary's fields are the Body page's ``body.*`` editors (:meth:`set_primary_page`).
+    """
+
+    edited = Signal(str, object)
+
+    def __init__(self, section: str, item, info, parent=None):
+        super().__init__(parent)
+        self.section = section
+        self.model = item
+        self.document = None
+        self.primary_page: QWidget | None = None
+        self.rows: list[tuple[int | None, dict]] = []  # (index in [[bodies]] or None for [body], table)
+        box = QVBoxLayout(self)
+        box.setContentsMargins(0, 0, 0, 0)
+        help_line = QLabel(f"<b>Bodies of the system</b> (<code>[body]</code> or <code>[[{section}]]</code>): "
+                           f"{info.description or ''}")
+        help_line.setWordWrap(True)
+        help_line.setStyleSheet("color: #555;")
+        box.addWidget(help_line)
+        self.list = QListWidget()
+        self.list.setObjectName(f"{section}_list")
+        self.list.setMaximumHeight(90)
+        box.addWidget(self.list)
+        buttons = QHBoxLayout()
+        self.add_button = QPushButton("Add secondary")
+        self.add_button.setToolTip("append a secondary on a circular orbit at 3 primary diameters "
+                                   "(a starting point: edit its fields below)")
+        self.remove_button = QPushButton("Remove")
+        self.remove_button.setToolTip("remove the selected secondary (the primary stays: a system needs one)")
+        buttons.addWidget(self.add_button)
+        buttons.addWidget(self.remove_button)
+        buttons.addStretch(1)
+        box.addLayout(buttons)
+        self.fields = QGroupBox("Secondary")
+        form = QFormLayout(self.fields)
+        form.setFieldGrowthPolicy(QFormLayout.AllNonFixedFieldsGrow)
+        self.editors: dict[str, FieldEditor] = {}
+        self.groups: dict[str, QGroupBox] = {}
+        _add_table_fields(form, describe_section(item, section), self.editors, self.groups, section)
+        for rel, editor in self.editors.items():
+            editor.edited.connect(lambda _path, value, rel=rel: self._field_edited(rel, value))
+        box.addWidget(self.fields)
+        self.list.currentRowChanged.connect(self._show)
+        self.add_button.clicked.connect(self.add_secondary)
+        self.remove_button.clicked.connect(self.remove_selected)
+
+    def set_primary_page(self, page: QWidget) -> None:
+        """The widget with the primary's (``body.*``) editors, shown when the primary is selected."""
+        self.primary_page = page
+
+    # --- state --------------------------------------------------------------------------------------
+    @property
+    def current(self) -> int:
+        """Row of the selected body (-1: none)."""
+        return self.list.currentRow()
+
+    def _index(self) -> int | None:
+        row = self.current
+        return self.rows[row][0] if 0 <= row < len(self.rows) else None
+
+    def _is_primary(self, row: int) -> bool:
+        if not 0 <= row < len(self.rows):
+            return True
+        index, table = self.rows[row]
+        return index is None or table.get("role", self.model.model_fields["role"].default) == "primary"
+
+    def load(self, document) -> None:
+        """Show a document's bodies, keeping the selection where it can."""
+        self.document = document
+        raw = document.project.raw
+        tables = raw.get(self.section) if isinstance(raw.get(self.section), list) else []
+        self.rows = ([(None, raw.get("body") or {})] if "body" in raw or not tables else [])
+        self.rows += [(k, t) for k, t in enumerate(tables) if isinstance(t, dict)]
+        keep = self.current
+        self.list.blockSignals(True)
+        self.list.clear()
+        for row, (index, table) in enumerate(self.rows):
+            name = table.get("name", "body")
+            role = "primary" if self._is_primary(row) else "secondary"
+            where = "[body]" if index is None else f"[[{self.section}]] {index + 1}"
+            self.list.addItem(QListWidgetItem(f"{name}  ({role}, {where})"))
+        self.list.setCurrentRow(min(max(keep, 0), len(self.rows) - 1))
+        self.list.blockSignals(False)
+        self._show(self.current)
+
+    def select(self, name: str) -> None:
+        """Select the body named ``name``."""
+        for row, (_, table) in enumerate(self.rows):
+            if table.get("name", "body") == name:
+                self.list.setCurrentRow(row)
+                return
+        raise KeyError(name)
+
+    def _show(self, row: int) -> None:
+        primary = self._is_primary(row)
+        self.fields.setVisible(not primary)
+        if self.primary_page is not None:
+            self.primary_page.setVisible(primary)
+        self.remove_button.setEnabled(not primary)
+        if primary:
+            return
+        table = self.rows[row][1]
+        self.fields.setTitle(f"Secondary: {table.get('name', 'body')}")
+        for rel, group in self.groups.items():
+            group.setVisible(True)
+        for rel, editor in self.editors.items():
+            editor.set_value(self._value(table, rel))
+            editor.set_error("")
+
+    @staticmethod
+    def _value(table: dict, rel: str):
+        node = table
+        for part in rel.split("."):
+            if not isinstance(node, dict) or part not in node:
+                return None
+            node = node[part]
+        return node
+
+    # --- edits --------------------------------------------------------------------------------------
+    def _field_edited(self, rel: str, value) -> None:
+        index = self._index()
+        if index is not None:
+            self.edited.emit(f"{self.section}.{index}.{rel}", value)
+
+    def add_secondary(self) -> None:
+        """Append a secondary on a circular orbit at three primary diameters.
+
+        A starting point the user edits: the schema needs a period or gm, so the orbit's gm is that of
+        the primary at 2000 kg/m^3 (G = 6.674e-11 m^3 kg^-1 s^-2); the secondary is a fifth of its size.
+        """
+        if self.document is None:
+            return
+        model = self.document.project.model
+        diameter = float(model.body.diameter)
+        names = {b.name for b in model.all_bodies}
+        name = next(f"moon{k}" for k in range(1, 1000) if f"moon{k}" not in names)
+        gm = 6.674e-11 * 2000.0 * math.pi / 6.0 * diameter ** 3
+        table = {"role": "secondary", "name": name, "diameter": f"{0.2 * diameter:.6g} m",
+                 "orbit": {"a": f"{3.0 * diameter:.6g} m", "gm": f"{gm:.6g} m^3/s^2"}}
+        tables = self.document.value(self.section)
+        if isinstance(tables, list):
+            self.edited.emit(f"{self.section}.{len(tables)}", table)
+        else:  # a one-body project ([body]): the secondaries' list starts
+            self.edited.emit(self.section, [table])
+
+    def remove_selected(self) -> None:
+        """Remove the selected secondary (never the primary)."""
+        index = self._index()
+        if index is not None and not self._is_primary(self.current):
+            self.edited.emit(f"{self.section}.{index}", DELETE)
+
+    def show_error(self, path: str, message: str, field: str = "") -> None:
+        """Show a message on the selected secondary's field that ``path`` (or ``field``) names."""
+        index = self._index()
+        if index is None:
+            return
+        prefix = f"{self.section}.{index}."
+        for target in dict.fromkeys((path, field)):
+            if target and target.startswith(prefix) and target[len(prefix):] in self.editors:
+                self.editors[target[len(prefix):]].set_error(message)
 
     def clear_errors(self) -> None:
         """Remove every validation message."""

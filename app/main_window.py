@@ -249,6 +249,8 @@ class MainWindow(FileActions, QMainWindow):
         self.forms.clear_errors()
         if changed:
             self.forms.editors[path].set_value(self.document.value(path)) if path in self.forms.editors else None
+            if path.split(".")[0] in ("body", "bodies"):  # the Body page and the Bodies list show the primary
+                self.forms.load(self.document)
             self._project_changed()
         return True
 

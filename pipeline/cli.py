@@ -230,6 +230,8 @@ def cmd_validate(args) -> int:
         print(f"  scene: {m.sampling.frames} frames over {m.sampling.duration:.6g} s around {m.scene.epoch.text}, "
               f"states from {m.scene.sc_oem} and {m.scene.body_oem}")
     print(f"  instrument: {m.instrument.width}x{m.instrument.height} px, f = {m.instrument.focal_length:.6g} m")
+    for line in body_lines(m):
+        print(f"  {line}")
     print(f"  results: {project.output_dir}")
     for note in project.migrations:
         print(f"  migrated {note}")
@@ -239,6 +241,24 @@ def cmd_validate(args) -> int:
         for name, written, used in rows:
             print(f"  {name} = {written}" + (f" -> {used}" if used != written else ""))
     return EXIT_OK
+
+
+def body_lines(model) -> list[str]:
+    """One line per body of the system (SI): name, role, diameter; a secondary's semi-major axis and period.
+
+    The period is the file's, or Kepler's third law from its ``gm`` (labelled so).
+    """
+    import math
+
+    lines = [f"body: {model.body.name} (primary), diameter {model.body.diameter:.6g} m"]
+    for sec in model.secondaries:
+        orbit = sec.orbit
+        if orbit.period is not None:
+            period = f"period {orbit.period:.6g} s"
+        else:
+            period = f"period {2.0 * math.pi * math.sqrt(orbit.a ** 3 / orbit.gm):.6g} s (from gm)"
+        lines.append(f"body: {sec.name} (secondary), diameter {sec.diameter:.6g} m, a = {orbit.a:.6g} m, {period}")
+    return lines
 
 
 def _si_text(written, value) -> str:

@@ -231,3 +231,30 @@ def test_names_in_keys_of_a_system(tmp_path):
         found[label] = keys(path, tmp_path)
     assert found["primary renamed"] == found["base"]
     assert found["secondary renamed"]["scene"] != found["base"]["scene"]
+
+
+def test_validate_lists_each_body_in_si(capsys):
+    from pipeline import cli
+
+    assert cli.main(["validate", str(EXAMPLES / "hera_didymos_dimorphos.sispo")]) == 0
+    out = capsys.readouterr().out
+    assert "  body: Didymos (primary), diameter 780 m\n" in out
+    # 1.19 km and 11.92 h as written -> SI
+    assert "  body: Dimorphos (secondary), diameter 160 m, a = 1190 m, period 42912 s\n" in out
+    assert cli.main(["validate", str(EXAMPLES / "quick.sispo")]) == 0
+    assert len([ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("  body: ")]) == 1
+
+
+def test_validate_gives_the_period_from_gm(tmp_path, capsys):
+    from pipeline import cli
+
+    text = (EXAMPLES / "hera_didymos_dimorphos.sispo").read_text()
+    text = text.replace('period = "11.92 h" ', 'gm = "35.7837 m^3/s^2"')
+    path = tmp_path / "gm.sispo"
+    path.write_text(text)
+    assert cli.main(["validate", str(path)]) == 0
+    line = next(ln for ln in capsys.readouterr().out.splitlines() if "Dimorphos" in ln)
+    # Kepler's third law: T = 2 pi sqrt(a^3 / GM) = 2 pi sqrt(1190^3 / 35.7837) s
+    expected = 2 * math.pi * math.sqrt(1190.0 ** 3 / 35.7837)
+    period = float(re.search(r"period ([0-9.e+]+) s \(from gm\)", line).group(1))
+    assert period == pytest.approx(expected, rel=1e-5)

@@ -221,15 +221,37 @@ class Project:
         return Path(target)
 
 
+def _child(node, part: str, dotted: str, create: bool):
+    """``node[part]``: a table's field, or entry ``int(part)`` of an array of tables (``bodies.1.orbit``)."""
+    if isinstance(node, list):
+        if not part.isdigit() or int(part) >= len(node):
+            raise ProjectError(f"{dotted}: no entry {part} in a list of {len(node)}")
+        return node[int(part)]
+    if create:
+        return node.setdefault(part, {})
+    return node.get(part)
+
+
 def set_path(raw: dict, dotted: str, value: Any) -> None:
-    """Set ``raw[a][b][c] = value`` for ``dotted = "a.b.c"``; tables merge into existing tables."""
+    """Set ``raw[a][b][c] = value`` for ``dotted = "a.b.c"``; tables merge into existing tables.
+
+    A number indexes an array of tables (``bodies.1.orbit.a``); ``bodies.<len>`` appends a table.
+    """
     parts = dotted.split(".")
     node = raw
     for part in parts[:-1]:
-        node = node.setdefault(part, {})
-        if not isinstance(node, dict):
+        node = _child(node, part, dotted, create=True)
+        if not isinstance(node, (dict, list)):
             raise ProjectError(f"{dotted}: '{part}' is not a table")
     leaf = parts[-1]
+    if isinstance(node, list):
+        if not leaf.isdigit() or int(leaf) > len(node):
+            raise ProjectError(f"{dotted}: no entry {leaf} in a list of {len(node)}")
+        if int(leaf) == len(node):
+            node.append(copy.deepcopy(value))
+        else:
+            node[int(leaf)] = copy.deepcopy(value)
+        return
     if isinstance(value, dict) and isinstance(node.get(leaf), dict):
         node[leaf] = {**node[leaf], **copy.deepcopy(value)}
     else:
@@ -237,13 +259,19 @@ def set_path(raw: dict, dotted: str, value: Any) -> None:
 
 
 def delete_path(raw, dotted: str) -> None:
-    """Remove ``raw[a][b][c]`` for ``dotted = "a.b.c"`` (nothing when absent)."""
+    """Remove ``raw[a][b][c]`` for ``dotted = "a.b.c"`` (nothing when absent; ``bodies.1`` drops entry 1)."""
     *parents, leaf = dotted.split(".")
     node = raw
     for part in parents:
-        node = node.get(part)
-        if not isinstance(node, dict):
+        if isinstance(node, list) and not (part.isdigit() and int(part) < len(node)):
             return
+        node = node[int(part)] if isinstance(node, list) else node.get(part)
+        if not isinstance(node, (dict, list)):
+            return
+    if isinstance(node, list):
+        if leaf.isdigit() and int(leaf) < len(node):
+            del node[int(leaf)]
+        return
     node.pop(leaf, None)
 
 
