@@ -383,7 +383,6 @@ class TableListForm(QWidget):
         box.addWidget(help_line)
         self.list = QListWidget()
         self.list.setObjectName(f"{section}_list")
-        self.list.setMaximumHeight(90)
         box.addWidget(self.list)
         buttons = QHBoxLayout()
         self.add_button = QPushButton("Add secondary")
@@ -445,6 +444,8 @@ class TableListForm(QWidget):
             self.list.addItem(QListWidgetItem(f"{name}  ({role}, {where})"))
         self.list.setCurrentRow(min(max(keep, 0), len(self.rows) - 1))
         self.list.blockSignals(False)
+        shown = min(max(len(self.rows), 2), 5)  # rows shown before the list scrolls
+        self.list.setFixedHeight(shown * max(self.list.sizeHintForRow(0), 12) + 2 * self.list.frameWidth() + 4)
         self._show(self.current)
 
     def select(self, name: str) -> None:
