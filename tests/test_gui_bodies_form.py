@@ -54,6 +54,10 @@ def test_bodies_form_edits_adds_and_removes_bodies_of_the_hera_system(qtbot, tmp
         _commit(a, "1.25")
         assert win.document.value("bodies.1.orbit.a") == "1.25 km"
         assert win.document.project.model.secondaries[0].orbit.a == pytest.approx(1250.0)
+        win.undo()  # undo/redo step through the table's edits and the form follows
+        assert table.editors["orbit.a"].input.text() == "1.19" and table.rows[table.current][1]["name"] == "Dimorphos"
+        win.redo()
+        assert table.editors["orbit.a"].input.text() == "1.25"
         # an invalid value: the batch mode's one-line message under the field, the document unchanged
         a = table.editors["orbit.a"]
         _commit(a, "-3")

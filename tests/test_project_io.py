@@ -157,3 +157,18 @@ def test_project_file_reference_is_current():
 
     assert (ROOT / "docs" / "project-file.md").read_text() == render(), \
         "regenerate: python -m pipeline.project.reference > docs/project-file.md"
+
+
+def test_dotted_paths_index_arrays_of_tables_and_keep_comments():
+    from pipeline.project.io import edit_text, parse_text
+
+    text = (EXAMPLES / "hera_didymos_dimorphos.sispo").read_text()
+    gone = object()
+    edited = edit_text(text, {"bodies.1.orbit.a": "1.3 km"}, gone)
+    assert parse_text(edited)["bodies"][1]["orbit"]["a"] == "1.3 km" and "Naidu et al. 2020" in edited
+    moon = {"role": "secondary", "name": "Moon", "diameter": "50 m", "orbit": {"a": "3 km", "period": "30 h"}}
+    added = edit_text(text, {"bodies.2": moon}, gone)  # index == length appends a [[bodies]] table
+    assert parse_text(added)["bodies"][2] == moon and added.count("[[bodies]]") == 3
+    assert parse_text(edit_text(added, {"bodies.2": gone}, gone)) == parse_text(text)
+    with pytest.raises(ProjectError, match="no entry 5"):
+        edit_text(text, {"bodies.5.name": "X"}, gone)
