@@ -317,7 +317,8 @@ class Problem:
         for k in range(3):
             for d in range(3):
                 mvec[:, d] += np.bincount(faces[:, k], weights=fn[:, d], minlength=n)
-        mnorm = np.maximum(np.linalg.norm(mvec, axis=1), 1e-300)
+        # a vertex whose faces collapse has no normal: floor |m| so that its derivatives stay finite
+        mnorm = np.maximum(np.linalg.norm(mvec, axis=1), 1e-9 * self.spacing**2)
         normals = mvec / mnorm[:, None]
         qe = q[np.repeat(np.arange(len(faces)), 9), self.entry_corner]  # (F*9, 3)
         pair_vec = np.stack([np.bincount(self.entry_pair, weights=qe[:, d], minlength=len(self.pair_i))
@@ -355,6 +356,7 @@ class Problem:
         rows = np.concatenate([self.row_obs, np.arange(m), np.arange(m), np.arange(m)])
         cols = np.concatenate([self.pair_j[self.row_pair], iv, n + iv, 2 * n + f])
         vals = np.concatenate([normal_vals, geo_vals, -model * self.inv_scale, -model * self.inv_scale])
+        vals = np.nan_to_num(vals, nan=0.0, posinf=0.0, neginf=0.0)
         photo = sp.csr_matrix((vals, (rows, cols)), shape=(m, 2 * n + nf))
         prior = sp.hstack([self.prior_matrix, sp.csr_matrix((self.prior_matrix.shape[0], nf))])
         return sp.vstack([photo, prior]).tocsr()
@@ -524,18 +526,28 @@ def refine(verts: np.ndarray, faces: np.ndarray, views: Views, law: str, anchors
             out[_free] = y
             return out
 
-        result = least_squares(lambda y, _p=problem: _p.residuals(full(y)), x[free],
-                               jac=lambda y, _p=problem, _free=free: _p.jacobian(full(y))[:, _free],
-                               method="trf", tr_solver="lsmr", loss="soft_l1", f_scale=s.loss_scale,
-                               max_nfev=s.max_nfev, x_scale=1.0, xtol=1e-8, ftol=1e-8, gtol=1e-8)
+        try:
+            result = least_squares(lambda y, _p=problem: _p.residuals(full(y)), x[free],
+                                   jac=lambda y, _p=problem, _free=free: _p.jacobian(full(y))[:, _free],
+                                   method="trf", tr_solver="lsmr", loss="soft_l1", f_scale=s.loss_scale,
+                                   max_nfev=s.max_nfev, x_scale=1.0, xtol=1e-8, ftol=1e-8, gtol=1e-8)
+            y, nfev, status = result.x, result.nfev, result.status
+        except ValueError as exc:
+            # scipy's trust-region subspace step became non-finite (measured once, on the Steins model at
+            # 40 deg, at the start of level 1): this level keeps the previous level's solution, and says so
+            if "infs or NaNs" not in str(exc):
+                raise
+            y, nfev, status = x[free], 0, -100
         x = x_fixed.copy()
-        x[free] = result.x
+        x[free] = y
         rms = problem.photometric_rms(x)
         info.append({"level": int(level), "observations": int(len(obs_v)), "anchors": int(len(anchor_idx)),
-                     "rms": rms, "nfev": int(result.nfev), "status": int(result.status)})
+                     "rms": rms, "nfev": int(nfev), "status": int(status),
+                     **({"stopped": "non-finite trust-region step: the previous level's solution kept"}
+                        if status == -100 else {})})
         if progress is not None:
-            progress(f"level {level}: {len(obs_v)} observations, relative rms {rms:.4f} after {result.nfev} "
-                     "evaluations")
+            progress(f"level {level}: {len(obs_v)} observations, relative rms {rms:.4f} after {nfev} evaluations"
+                     + (" (stopped: non-finite step, previous solution kept)" if status == -100 else ""))
     z, b, c = x[:nv], x[nv:2 * nv], x[2 * nv:]
     out_verts = verts + (z * spacing)[:, None] * n0
     return Result(vertices=out_verts, displacement_m=z * spacing, albedo=np.exp(b), gains=np.exp(c),
