@@ -30,7 +30,7 @@ class Photoclinometry(Refiner):
 
     name = "photoclinometry"
     title = "photoclinometry"
-    version = 1
+    version = 2  # 2: collapsed normals floored, non-finite steps caught (Steins 40 deg)
     libraries = ("scipy", "numpy", "opencv-contrib-python-headless")
 
     def refine(self, verts, faces, model, frames, sun_cam, intr, cfg, body, token, say, dark_level=0.0,
