@@ -27,7 +27,6 @@ venv: $(STAMP)
 
 demo: $(STAMP)
 	$(VENV)/bin/sispo --batch resources/examples/quick.sispo --out $(DEMO_OUT) --cache build/cache
-	@echo "report: $(DEMO_OUT)/report.html"
 
 test: $(STAMP)
 	xvfb-run -a -s "-screen 0 1600x1000x24" $(PY) -m pytest -q $(PYTEST_ARGS)

@@ -9,6 +9,7 @@ from pipeline.project.schema import Reconstruction, Render
 from pipeline.reconstruct.dense_methods import DENSE_METHODS
 from pipeline.reconstruct.mappers import KINDS, MAPPERS
 from pipeline.reconstruct.meshers import MESHERS
+from pipeline.reconstruct.refine import REFINERS
 from pipeline.registry import Registry, UnknownBackend, backend_key, library_version
 from pipeline.render.engines import ENGINES
 
@@ -17,6 +18,7 @@ def test_the_shipped_backends_are_found_in_their_packages():
     assert ENGINES.names() == ("cycles", "quicklook")
     assert MAPPERS.names() == ("global", "incremental", "known_poses", "navigation", "prior")
     assert DENSE_METHODS.names() == ("auto", "colmap", "patchmatch", "sgbm") and MESHERS.names() == ("poisson",)
+    assert REFINERS.names() == ("photoclinometry",)
     kinds = {m.name: m.kind for m in MAPPERS}
     assert set(kinds.values()) <= set(KINDS) and kinds["known_poses"] == "reference" and kinds["prior"] == "sfm"
     assert kinds["navigation"] == "navigation" and [m.name for m in MAPPERS if m.needs_navigation] == ["navigation"]

@@ -604,7 +604,8 @@ class Reconstruction(Section):
     refine: backend_name(REFINERS, ("none",)) = Field(
         "none", title="Mesh refinement",
         description="Refiner of the stereo mesh (pipeline/reconstruct/refine/): 'photoclinometry' (shape from "
-                    "shading over the frames, kept only when it predicts held-out frames better), or 'none'.")
+                    "shading over the frames, kept only when it predicts held-out frames better and stays near the stereo "
+                    "points), or 'none'.")
     refine_frames: integer(ge=2, le=1000) = Field(
         16, title="Refinement frames", description="Photoclinometry: frames used at most (evenly spread; every "
                                                     "fourth is held out for the check).")
