@@ -56,6 +56,21 @@ def open_window(qtbot, path=None, cache_dir=None, wait_preview=True):
     return win
 
 
+def open_forms(qtbot, path, size):
+    """A shown :class:`app.forms.ProjectForms` of the project file ``path`` at ``size`` (w, h); (forms, document)."""
+    from app.document import ProjectDocument
+    from app.forms import ProjectForms
+
+    doc = ProjectDocument.open(path)
+    forms = ProjectForms()
+    qtbot.addWidget(forms)
+    forms.load(doc)
+    forms.resize(*size)
+    forms.show()
+    qtbot.waitExposed(forms)
+    return forms, doc
+
+
 def close_window(win, monkeypatch) -> None:
     """Close a window, discarding unsaved changes."""
     from PySide6.QtWidgets import QMessageBox

@@ -9,24 +9,15 @@ import pytest
 pytest.importorskip("PySide6")
 
 from conftest import EXAMPLES  # noqa: E402
-from gui_helpers import gui_state, save_shot  # noqa: E402,F401
+from gui_helpers import gui_state, open_forms, save_shot  # noqa: E402,F401
 
 from pipeline.project.schema import SECTIONS  # noqa: E402
 
 
 def test_the_coma_form_shows_the_example_values(qtbot, tmp_path, gui_state):  # noqa: F811
-    from app.document import ProjectDocument
-    from app.forms import ProjectForms
-
     path = tmp_path / "comet_coma.sispo"
     shutil.copy(EXAMPLES / "comet_coma.sispo", path)
-    doc = ProjectDocument.open(path)
-    forms = ProjectForms()
-    qtbot.addWidget(forms)
-    forms.load(doc)
-    forms.resize(900, 560)
-    forms.show()
-    qtbot.waitExposed(forms)
+    forms, _ = open_forms(qtbot, path, (900, 560))
     assert {"coma.enabled", "coma.afrho", "coma.phase_function", "coma.jets", "coma.jet_method"} <= set(forms.editors)
     assert forms.labels["coma.afrho"].text() == "Afρ"
     assert float(forms.editors["coma.afrho"].input.text()) == 10.0

@@ -16,7 +16,7 @@ from pydantic import BaseModel, Field
 pytest.importorskip("PySide6")
 
 from conftest import ROOT, replace_line  # noqa: E402
-from gui_helpers import gui_state, save_shot  # noqa: E402,F401
+from gui_helpers import gui_state, open_forms, save_shot  # noqa: E402,F401
 
 from app.schema_fields import (describe_section, humanise, list_item_model, one_line,  # noqa: E402
                                shown_quantity)
@@ -127,17 +127,10 @@ def test_all_section_names_visible_in_the_window_at_its_default_size(qtbot, quic
 
 
 def test_form_rows_show_titles_degrees_and_links(qtbot, quick_copy):
-    from app.document import ProjectDocument
-    from app.forms import ProjectForms, docs_url
+    from app.forms import docs_url
 
     replace_line(quick_copy, 'i = "3.408231185574551 deg"', 'i = "0.0594841 rad"')
-    doc = ProjectDocument.open(quick_copy)
-    forms = ProjectForms()
-    qtbot.addWidget(forms)
-    forms.load(doc)
-    forms.resize(460, 900)
-    forms.show()
-    qtbot.waitExposed(forms)
+    forms, doc = open_forms(qtbot, quick_copy, (460, 900))
     anchors = _anchors()
     assert set(forms.editors) >= {s.path for s in _all_specs() if s.kind != "section"}
     for path, editor in forms.editors.items():

@@ -9,24 +9,15 @@ import pytest
 pytest.importorskip("PySide6")
 
 from conftest import EXAMPLES  # noqa: E402
-from gui_helpers import gui_state, save_shot  # noqa: E402,F401
+from gui_helpers import gui_state, open_forms, save_shot  # noqa: E402,F401
 
 from pipeline.project.schema import SECTIONS  # noqa: E402
 
 
 def test_the_optics_form_shows_the_example_values(qtbot, tmp_path, gui_state):  # noqa: F811
-    from app.document import ProjectDocument
-    from app.forms import ProjectForms
-
     path = tmp_path / "optics_flyby.sispo"
     shutil.copy(EXAMPLES / "optics_flyby.sispo", path)
-    doc = ProjectDocument.open(path)
-    forms = ProjectForms()
-    qtbot.addWidget(forms)
-    forms.load(doc)
-    forms.resize(560, 1000)
-    forms.show()
-    qtbot.waitExposed(forms)
+    forms, _ = open_forms(qtbot, path, (560, 1000))
     assert {"optics.k1", "optics.vignetting", "optics.psf_edge_sigma", "optics.glare_exclusion_angle",
             "reconstruction.intrinsics"} <= set(forms.editors)
     assert forms.labels["optics.k1"].text() == "Radial k1"

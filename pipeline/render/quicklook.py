@@ -442,6 +442,17 @@ class QuickLookRenderer:
         return self._gl.call(self._render, frame, width, height, focal_px, cx, cy, model, albedo, roughness,
                              supersample)
 
+    def _surface_uniforms(self, p, mvp, light, sun, pos, law: str, albedo: float, roughness: float) -> None:
+        """The shading uniforms every surface program shares: matrices, Sun and camera, reflectance law."""
+        p["mvp"].write(mvp.T.astype("f4").tobytes())
+        p["light_mvp"].write(light.T.astype("f4").tobytes())
+        p["sun_dir"].value = tuple(sun)
+        p["cam_pos"].value = tuple(pos)
+        p["albedo"].value = float(albedo)
+        p["roughness"].value = float(roughness)
+        p["model"].value = self.MODELS[law]
+        p["shadow_map"].value = 0
+
     def _render(self, frame, width, height, focal_px, cx, cy, model, albedo, roughness, supersample):
         import moderngl
 
@@ -473,14 +484,7 @@ class QuickLookRenderer:
         fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
         shadow_tex.use(location=0)
         p = vao.program
-        p["mvp"].write(mvp.T.astype("f4").tobytes())
-        p["light_mvp"].write(light.T.astype("f4").tobytes())
-        p["sun_dir"].value = tuple(sun)
-        p["cam_pos"].value = tuple(pos)
-        p["albedo"].value = float(albedo)
-        p["roughness"].value = float(roughness)
-        p["model"].value = self.MODELS[model]
-        p["shadow_map"].value = 0
+        self._surface_uniforms(p, mvp, light, sun, pos, model, albedo, roughness)
         # depth spans 4 radii (scene unit: the largest radius); one texel is 2 / size; the normal offset covers
         # the map's texels and the distance between the shadow mesh and the drawn one
         texel = 2.0 / size
@@ -576,15 +580,8 @@ class QuickLookRenderer:
         for number, ((M, sec), (law, alb, rough)) in enumerate(zip(vaos, surfaces), start=1):
             vao = sec["vaos"][0]
             p = vao.program
-            p["mvp"].write(mvp.T.astype("f4").tobytes())
+            self._surface_uniforms(p, mvp, light, sun, pos, law, alb, rough)
             p["model_m"].write(M.T.astype("f4").tobytes())
-            p["light_mvp"].write(light.T.astype("f4").tobytes())
-            p["sun_dir"].value = tuple(sun)
-            p["cam_pos"].value = tuple(pos)
-            p["albedo"].value = float(alb)
-            p["roughness"].value = float(rough)
-            p["model"].value = self.MODELS[law]
-            p["shadow_map"].value = 0
             p["body_id"].value = float(number)
             p["shadow_bias"].value = 0.5 * (2.0 / size) / 4.0  # depth spans 4 system radii: the same in depth units
             p["shadow_offset"].value = self.shadow_texels * texel

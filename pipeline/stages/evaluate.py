@@ -227,15 +227,14 @@ class EvaluateStage(Stage):
             return name, None
         return name, measure(points, None)[0]
 
-    def _mesh(self, ctx, folder, mesh_file, placed, is_bound: bool, truth, truth_v, truth_f, samples, observed, tau,
-              radius, measure, scene, frames, series) -> dict:
-        """The chosen mesh placed as its headline score says (mission placement, or as it is for the bound)
-        and after the rigid shape fit (started from the sparse model's fit)."""
+    def _placed_scores(self, ctx, mesh_file, placed, is_bound: bool, truth, radius, measure, series, label: str):
+        """A mesh file placed as the headline says (mission placement, or as it is for the bound), scored there
+        and after the rigid shape fit (started from the sparse model's fit); the error series appended under
+        ``label``. Returns (vertices, faces, headline, shape, shape_fit)."""
         import numpy as np
         import trimesh
 
         from ..evaluate import align, metrics, scores
-        from ..evaluate.distance import MeshDistance
 
         cfg = ctx.model.evaluation
         mesh = trimesh.load(mesh_file, process=False, force="mesh")
@@ -244,15 +243,24 @@ class EvaluateStage(Stage):
         verts = raw if is_bound else align.apply(*mission, raw)
         faces = np.asarray(mesh.faces)
         headline, signed = measure(verts, faces)
-        label = "mesh, bound" if is_bound else "mesh, mission"
-        series.append((label, np.abs(signed), False))
+        series.append((f"{label}, bound" if is_bound else f"{label}, mission", np.abs(signed), False))
         shape, fit = None, None
         if cfg.icp:
             rs, _ = metrics.sample_surface(verts, faces, cfg.sample_points, cfg.seed + 1)
             starts = {} if is_bound else {"sparse shape fit": motion}
             dR, dt, fit = scores.shape_fit(rs, truth, radius, starts, seed=cfg.seed)
             shape, s_signed = measure(verts @ dR.T + dt, faces)
-            series.append(("mesh, shape", np.abs(s_signed), False))
+            series.append((f"{label}, shape", np.abs(s_signed), False))
+        return verts, faces, headline, shape, fit
+
+    def _mesh(self, ctx, folder, mesh_file, placed, is_bound: bool, truth, truth_v, truth_f, samples, observed, tau,
+              radius, measure, scene, frames, series) -> dict:
+        """The chosen mesh placed as its headline score says (mission placement, or as it is for the bound)
+        and after the rigid shape fit (started from the sparse model's fit)."""
+        from ..evaluate.distance import MeshDistance
+
+        verts, faces, headline, shape, fit = self._placed_scores(ctx, mesh_file, placed, is_bound, truth, radius,
+                                                                 measure, series, "mesh")
         recon = MeshDistance(verts, faces)
         vertex_err = truth.signed(verts, exact_below=0.1 * radius)
         self._write_overlays(ctx, folder, verts, faces, vertex_err, truth_v, truth_f, samples, observed,
@@ -265,29 +273,15 @@ class EvaluateStage(Stage):
         """The refined mesh scored like the stereo mesh: the same mission placement (its vertices are in the
         same model frame) and its own rigid shape fit (started from the sparse model's fit)."""
         import numpy as np
-        import trimesh
 
-        from ..evaluate import align, metrics, scores
         from ..evaluate.distance import MeshDistance
         from ..evaluate.figures import overlay_figure
         from ..reconstruct.surface import write_scalar_ply
         from scipy.spatial import cKDTree
 
         cfg = ctx.model.evaluation
-        mesh = trimesh.load(path, process=False, force="mesh")
-        mission, motion, _, _ = placed
-        raw = np.asarray(mesh.vertices, float)
-        verts = raw if is_bound else align.apply(*mission, raw)
-        faces = np.asarray(mesh.faces)
-        headline, signed = measure(verts, faces)
-        series.append(("refined mesh, bound" if is_bound else "refined mesh, mission", np.abs(signed), False))
-        shape, fit = None, None
-        if cfg.icp:
-            rs, _ = metrics.sample_surface(verts, faces, cfg.sample_points, cfg.seed + 1)
-            dR, dt, fit = scores.shape_fit(rs, truth, radius, {} if is_bound else {"sparse shape fit": motion},
-                                           seed=cfg.seed)
-            shape, s_signed = measure(verts @ dR.T + dt, faces)
-            series.append(("refined mesh, shape", np.abs(s_signed), False))
+        verts, faces, headline, shape, fit = self._placed_scores(ctx, path, placed, is_bound, truth, radius,
+                                                                 measure, series, "refined mesh")
         vertex_err = truth.signed(verts, exact_below=0.1 * radius)
         write_scalar_ply(folder / REFINED_ERROR, verts, scalars={"error_m": vertex_err}, faces=faces)
         truth_dist = MeshDistance(verts, faces).query(truth_v, exact_below=2.0 * tau)[0]

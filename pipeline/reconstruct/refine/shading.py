@@ -104,16 +104,20 @@ def umbrella(faces: np.ndarray, n: int) -> sp.csr_matrix:
 
 def bilinear(stack: np.ndarray, f: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Bilinear samples of frames ``stack[f]`` at pixel coordinates (u, v) (pixel centres at +0.5)."""
+    (i00, i01, i10, i11), wx, wy = _bilinear_corners(stack, f, u, v)
+    return (1 - wy) * ((1 - wx) * i00 + wx * i01) + wy * ((1 - wx) * i10 + wx * i11)
+
+
+def _bilinear_corners(stack: np.ndarray, f: np.ndarray, u: np.ndarray, v: np.ndarray):
+    """The four neighbouring samples (i00, i01, i10, i11) of (u, v) in ``stack[f]`` and the weights (wx, wy)."""
     _, h, w = stack.shape
     x = np.clip(u - 0.5, 0.0, w - 1.000001)
     y = np.clip(v - 0.5, 0.0, h - 1.000001)
     x0 = np.floor(x).astype(np.int64)
     y0 = np.floor(y).astype(np.int64)
-    wx, wy = x - x0, y - y0
     flat = stack.reshape(-1)
     base = f * (h * w) + y0 * w + x0
-    return ((1 - wy) * ((1 - wx) * flat[base] + wx * flat[base + 1])
-            + wy * ((1 - wx) * flat[base + w] + wx * flat[base + w + 1]))
+    return (flat[base], flat[base + 1], flat[base + w], flat[base + w + 1]), x - x0, y - y0
 
 
 def blur(stack: np.ndarray, sigma_px: float) -> np.ndarray:
@@ -364,15 +368,7 @@ class Problem:
 
 def bilinear_gradient(stack: np.ndarray, f: np.ndarray, u: np.ndarray, v: np.ndarray):
     """(dI/du, dI/dv) of the bilinear interpolation of :func:`bilinear` at (u, v)."""
-    _, h, w = stack.shape
-    x = np.clip(u - 0.5, 0.0, w - 1.000001)
-    y = np.clip(v - 0.5, 0.0, h - 1.000001)
-    x0 = np.floor(x).astype(np.int64)
-    y0 = np.floor(y).astype(np.int64)
-    wx, wy = x - x0, y - y0
-    flat = stack.reshape(-1)
-    base = f * (h * w) + y0 * w + x0
-    i00, i01, i10, i11 = flat[base], flat[base + 1], flat[base + w], flat[base + w + 1]
+    (i00, i01, i10, i11), wx, wy = _bilinear_corners(stack, f, u, v)
     return (1 - wy) * (i01 - i00) + wy * (i11 - i10), (1 - wx) * (i10 - i00) + wx * (i11 - i01)
 
 
